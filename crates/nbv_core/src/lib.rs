@@ -1,0 +1,18 @@
+//! `nbv_core`: the geometry core of applenbv, a next-best-view planner that finds apples with an
+//! arm-mounted RGB-D camera and estimates their position and size.
+//!
+//! The core takes and returns nalgebra / plain-slice types and [`NbvError`] results; it knows
+//! nothing of Python. The `python` feature adds the `applenbv._core` extension module in
+//! [`python`](crate) (the only place that names pyo3 or numpy).
+//!
+//! Modules:
+//! - [`error`]: the one error type and argument checks shared by every module.
+#![cfg_attr(docsrs, feature(doc_cfg))]
+
+pub mod error;
+// -- modules (one line each; keep sorted) --
+
+pub use error::{NbvError, Result};
+
+#[cfg(feature = "python")]
+mod python;
