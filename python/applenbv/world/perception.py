@@ -1,0 +1,185 @@
+"""Perception: the seed's red-pixel apple filter and deprojection of depth to world points.
+
+Red filter
+----------
+Apples are rendered pure red (255, 0, 0); TinyRenderer's lighting (see
+:mod:`applenbv.world.camera`) only scales brightness, so apple pixels keep hue 0° and
+saturation 1 with HSV value ≥ 0.6. A pixel is *red* when, in HSV,
+
+* hue is within ±:data:`HUE_TOLERANCE_DEG` (15°) of 0°, wrapping around 360°,
+* saturation ≥ :data:`MIN_SATURATION` (0.5),
+* value ≥ :data:`MIN_VALUE` (0.2).
+
+Leaves (hue ≈ 110°), branches (≈ 30°), the grey ground, the sky background and the grey/blue robot
+all fail it; scene colours within 20° of red are rejected when a scene is built.
+
+Deprojection
+------------
+Pixel ``(u, v)`` with z-depth ``z`` is ``((u - cx)/fx · z, (v - cy)/fy · z, z)`` in the OpenCV
+camera frame (pixel centres at integer coordinates, as in
+:class:`~applenbv.world.camera.Intrinsics`) and ``world_from_camera`` maps it to the world.
+NaN depths and depths beyond ``max_depth_m`` are dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from applenbv.world.camera import Frame
+
+__all__ = [
+    "HUE_TOLERANCE_DEG",
+    "MIN_SATURATION",
+    "MIN_VALUE",
+    "Scan",
+    "apple_points",
+    "deproject",
+    "ground_truth_mask",
+    "red_mask",
+]
+
+#: Half-width of the accepted hue band around red (degrees).
+HUE_TOLERANCE_DEG = 15.0
+#: Minimum HSV saturation of a red pixel (0..1).
+MIN_SATURATION = 0.5
+#: Minimum HSV value (brightness) of a red pixel (0..1).
+MIN_VALUE = 0.2
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """Apple points of one frame, ready for ``VoxelMap.insert_scan``.
+
+    Attributes
+    ----------
+    points_in_world : ndarray
+        ``(N, 3)`` float64 world points of the pixels classified as apple.
+    sensor_origin_in_world : ndarray
+        ``(3,)`` float64 optical centre of the camera.
+    frame : Frame
+        The frame the points came from.
+    """
+
+    points_in_world: NDArray[np.float64]
+    sensor_origin_in_world: NDArray[np.float64]
+    frame: Frame
+
+
+def red_mask(rgb: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Pixels passing the red HSV filter (thresholds in the module docstring).
+
+    Parameters
+    ----------
+    rgb
+        ``(H, W, 3)`` uint8 image.
+
+    Returns
+    -------
+    ndarray
+        ``(H, W)`` bool mask.
+    """
+    img = np.asarray(rgb)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"rgb must be an (H, W, 3) uint8 array, got {img.shape} {img.dtype}")
+    c = img.astype(np.float64) / 255.0
+    r, g, b = c[..., 0], c[..., 1], c[..., 2]
+    vmax = np.max(c, axis=2)
+    vmin = np.min(c, axis=2)
+    chroma = vmax - vmin
+    saturation = np.divide(chroma, vmax, out=np.zeros_like(vmax), where=vmax > 0.0)
+    # Hue only matters where red is the largest channel (otherwise the hue is >= 60° from red):
+    # there hue = 60° · (g - b) / chroma, in (-60°, 60°), wrapping negative values around 360°.
+    hue_deg = np.divide(60.0 * (g - b), chroma, out=np.full_like(vmax, 180.0), where=chroma > 0.0)
+    red_is_max = (r >= g) & (r >= b)
+    mask: NDArray[np.bool_] = (
+        red_is_max
+        & (np.abs(hue_deg) <= HUE_TOLERANCE_DEG)
+        & (saturation >= MIN_SATURATION)
+        & (vmax >= MIN_VALUE)
+    )
+    return mask
+
+
+def ground_truth_mask(frame: Frame, apple_body_ids: Iterable[int]) -> NDArray[np.bool_]:
+    """Pixels whose segmentation id is one of ``apple_body_ids``."""
+    ids = np.asarray(list(apple_body_ids), dtype=np.int32)
+    return np.isin(frame.segmentation, ids)
+
+
+def deproject(
+    frame: Frame, mask: NDArray[np.bool_], *, max_depth_m: float | None = None
+) -> NDArray[np.float64]:
+    """World points of the masked pixels with a valid depth.
+
+    Parameters
+    ----------
+    frame
+        The rendered frame (depth, intrinsics, pose).
+    mask
+        ``(H, W)`` bool mask of the pixels to deproject.
+    max_depth_m
+        Drop pixels with z-depth beyond this (m); ``None`` keeps all finite depths.
+
+    Returns
+    -------
+    ndarray
+        ``(N, 3)`` float64 points in world, in row-major pixel order.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != frame.depth_m.shape:
+        raise ValueError(f"mask must have shape {frame.depth_m.shape}, got {mask.shape}")
+    depth = frame.depth_m.astype(np.float64)
+    valid = mask & np.isfinite(depth) & (depth > 0.0)
+    if max_depth_m is not None:
+        valid &= depth <= max_depth_m
+    v, u = np.nonzero(valid)
+    z = depth[v, u]
+    fx, fy, cx, cy = frame.intrinsics
+    points_in_camera = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=1)
+    rot = frame.world_from_camera[:3, :3]
+    origin = frame.world_from_camera[:3, 3]
+    return np.ascontiguousarray(points_in_camera @ rot.T + origin)
+
+
+def apple_points(
+    frame: Frame,
+    *,
+    method: Literal["color", "ground_truth"] = "color",
+    apple_body_ids: Iterable[int] | None = None,
+    max_depth_m: float | None = None,
+) -> Scan:
+    """Segment the apple pixels of a frame and deproject them to world points.
+
+    Parameters
+    ----------
+    frame
+        The rendered frame.
+    method
+        ``"color"``: the red HSV filter on the RGB image (the seed's method);
+        ``"ground_truth"``: PyBullet's segmentation mask restricted to ``apple_body_ids``.
+    apple_body_ids
+        Body ids of the apples (required for ``"ground_truth"``; may be empty).
+    max_depth_m
+        Drop points farther than this z-depth (m); default keeps everything before the far clip.
+
+    Returns
+    -------
+    Scan
+        Apple points in world, the sensor origin and the frame.
+    """
+    if method == "color":
+        mask = red_mask(frame.rgb)
+    elif method == "ground_truth":
+        if apple_body_ids is None:
+            raise ValueError("apple_body_ids must be given for method='ground_truth'")
+        mask = ground_truth_mask(frame, apple_body_ids)
+    else:
+        raise ValueError(f"method must be 'color' or 'ground_truth', got {method!r}")
+    points = deproject(frame, mask, max_depth_m=max_depth_m)
+    origin = np.array(frame.world_from_camera[:3, 3], dtype=np.float64)
+    return Scan(points_in_world=points, sensor_origin_in_world=origin, frame=frame)
