@@ -1,0 +1,37 @@
+"""UR5e robot model, inverse kinematics, collision checking and motion planning (PyBullet + OMPL).
+
+See :mod:`applenbv.world.robot.kinematics` for the frames (DH base, URDF links, tool0 and the
+OpenCV-optical camera frame).
+"""
+
+from applenbv.world.robot.collision import CollisionChecker, Contact
+from applenbv.world.robot.ik import IkResult, solve_ik
+from applenbv.world.robot.kinematics import (
+    DH_A_M,
+    DH_ALPHA_RAD,
+    DH_D_M,
+    HOME_JOINTS_RAD,
+    JOINT_LIMITS_RAD,
+    JOINT_NAMES,
+    LINK_NAMES,
+    UR5e,
+    link_frames,
+    ur5e_urdf,
+)
+
+__all__ = [
+    "DH_ALPHA_RAD",
+    "DH_A_M",
+    "DH_D_M",
+    "HOME_JOINTS_RAD",
+    "JOINT_LIMITS_RAD",
+    "JOINT_NAMES",
+    "LINK_NAMES",
+    "CollisionChecker",
+    "Contact",
+    "IkResult",
+    "UR5e",
+    "link_frames",
+    "solve_ik",
+    "ur5e_urdf",
+]

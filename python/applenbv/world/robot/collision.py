@@ -1,0 +1,326 @@
+"""Collision checking of UR5e configurations against apples, obstacles, the ground and itself.
+
+What counts as an obstacle
+--------------------------
+- Apples, as spheres padded by ``apple_padding_m`` (2 cm by default, as the seed's MoveIt
+  planning scene did), and any extra ``padded_spheres`` taken as given.
+- The ground, the plane ``z = ground_z_m`` (every link but ``base_link``, which stands on it).
+- Bodies in the PyBullet client listed in ``obstacle_body_ids``: meant for branches (rigid).
+  Leaves are thin and soft and a camera brushing one is harmless, so the recommendation is to
+  leave them out (they still occlude the camera); the checker does not decide that, the caller
+  chooses which ids to pass.
+- The arm itself: every pair of links except neighbours in the chain and wrist 1 / wrist 3
+  (:data:`ALLOWED_SELF_PAIRS`).
+
+Spheres and the ground are checked analytically against the robot's own collision primitives
+(:data:`ARM_SHAPES` and the camera box) using the numpy DH kinematics. Self-collision and
+obstacle bodies use PyBullet's ``getClosestPoints`` on the robot body in the caller's client; the
+joint state is set for the query and restored afterwards, so rendering is not disturbed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+from numpy.typing import ArrayLike
+
+from applenbv.world.robot.kinematics import (
+    ALLOWED_SELF_PAIRS,
+    BASE_LINK,
+    N_JOINTS,
+    FloatArray,
+    Shape,
+    UR5e,
+    check_joints,
+    check_point3,
+)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The first collision found for a configuration.
+
+    Attributes
+    ----------
+    link : str
+        Robot link in contact.
+    other : str
+        ``"ground"``, ``"sphere <i>"`` (index into :attr:`CollisionChecker.spheres`), a robot
+        link name (self-collision) or ``"body <id>"`` (obstacle body).
+    distance_m : float
+        Signed distance (m) between the two; <= 0 means touching or penetrating.
+    """
+
+    link: str
+    other: str
+    distance_m: float
+
+    def describe(self) -> str:
+        """One line for error messages, e.g. ``"wrist_3_link vs sphere 2 (-12.0 mm)"``."""
+        return f"{self.link} vs {self.other} ({self.distance_m * 1e3:.1f} mm)"
+
+
+def _check_spheres(
+    apples: Sequence[tuple[ArrayLike, float]],
+    apple_padding_m: float,
+    padded_spheres: Sequence[tuple[ArrayLike, float]],
+) -> tuple[FloatArray, FloatArray]:
+    if not math.isfinite(apple_padding_m) or apple_padding_m < 0:
+        raise ValueError(
+            f"apple_padding_m must be a finite distance >= 0 (m), got {apple_padding_m!r}"
+        )
+    centres: list[FloatArray] = []
+    radii: list[float] = []
+    for name, items, pad in (
+        ("apples", apples, apple_padding_m),
+        ("padded_spheres", padded_spheres, 0.0),
+    ):
+        for i, item in enumerate(items):
+            try:
+                centre, radius = item
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{name}[{i}] must be a (center, radius) pair, got {item!r}"
+                ) from None
+            r = float(radius)
+            if not math.isfinite(r) or r <= 0:
+                raise ValueError(
+                    f"{name}[{i}] radius must be a finite number > 0 (m), got {radius!r}"
+                )
+            centres.append(check_point3(centre, f"{name}[{i}] center"))
+            radii.append(r + pad)
+    return np.reshape(np.array(centres, dtype=np.float64), (-1, 3)), np.array(
+        radii, dtype=np.float64
+    )
+
+
+class _ShapeTable:
+    """The robot's collision primitives as arrays, for vectorised sphere and ground checks."""
+
+    def __init__(self, shapes: Sequence[Shape], frame_names: Sequence[str]) -> None:
+        self.shapes = tuple(shapes)
+        self.frame_index = np.array([frame_names.index(s.link) for s in shapes], dtype=np.intp)
+        self.p0 = np.array([s.p0 for s in shapes], dtype=np.float64)
+        self.p1 = np.array([s.p1 for s in shapes], dtype=np.float64)
+        self.radius = np.array([s.radius for s in shapes], dtype=np.float64)
+        kinds = [s.kind for s in shapes]
+        self.capsule = np.array([k == "capsule" for k in kinds])
+        self.cylinder = np.array([k == "cylinder" for k in kinds])
+        self.box = np.array([k == "box" for k in kinds])
+        self.half_xy = np.array([s.half_xy_m for s in shapes], dtype=np.float64)
+        self.on_ground = np.array([s.link == BASE_LINK for s in shapes])
+        self.bound_radius = np.where(self.box, np.hypot(*self.half_xy.T), self.radius)
+
+    def world_ends(self, frames: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """World end points (S, 3) ``a`` and ``b`` and rotations (S, 3, 3) of every shape."""
+        rot = frames[self.frame_index, :3, :3]
+        trans = frames[self.frame_index, :3, 3]
+        a = np.einsum("sij,sj->si", rot, self.p0) + trans
+        b = np.einsum("sij,sj->si", rot, self.p1) + trans
+        return a, b, rot
+
+    def sphere_gaps(
+        self, a: FloatArray, b: FloatArray, rot: FloatArray, centres: FloatArray
+    ) -> FloatArray:
+        """(S, N) distance (m, 0 inside) from each shape to each of ``centres``."""
+        ab = b - a
+        length2 = np.einsum("si,si->s", ab, ab)
+        rel = centres[None, :, :] - a[:, None, :]  # (S, N, 3)
+        t = np.einsum("sni,si->sn", rel, ab) / length2[:, None]
+        out = np.empty((len(a), len(centres)), dtype=np.float64)
+        seg = self.capsule | self.cylinder
+        tc = np.clip(t, 0.0, 1.0)
+        closest = a[:, None, :] + tc[:, :, None] * ab[:, None, :]
+        dist_seg = np.linalg.norm(centres[None, :, :] - closest, axis=2)
+        out[self.capsule] = np.maximum(dist_seg - self.radius[:, None], 0.0)[self.capsule]
+        if np.any(self.cylinder):
+            length = np.sqrt(length2)[:, None]
+            radial = np.linalg.norm(rel - t[:, :, None] * ab[:, None, :], axis=2)
+            d_axial = np.maximum(np.maximum(-t, t - 1.0), 0.0) * length
+            d_radial = np.maximum(radial - self.radius[:, None], 0.0)
+            out[self.cylinder] = np.hypot(d_axial, d_radial)[self.cylinder]
+        for i in np.flatnonzero(~seg):
+            half = np.array([*self.half_xy[i], math.sqrt(length2[i]) / 2.0])
+            local = (centres - (a[i] + b[i]) / 2.0) @ rot[i]  # rows: rot.T @ (c - centre)
+            out[i] = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+        return out
+
+    def lowest_z(self, a: FloatArray, b: FloatArray, rot: FloatArray) -> FloatArray:
+        """(S,) lowest world z (m) of every shape."""
+        low = np.minimum(a[:, 2], b[:, 2])
+        ab = b - a
+        length = np.linalg.norm(ab, axis=1)
+        uz = ab[:, 2] / length
+        out = np.where(
+            self.capsule,
+            low - self.radius,
+            low - self.radius * np.sqrt(np.maximum(0.0, 1.0 - uz * uz)),
+        )
+        for i in np.flatnonzero(self.box):
+            half = np.array([*self.half_xy[i], length[i] / 2.0])
+            out[i] = (a[i, 2] + b[i, 2]) / 2.0 - np.abs(rot[i, 2]) @ half
+        return np.asarray(out, dtype=np.float64)
+
+
+class CollisionChecker:
+    """Answers "is the arm in collision at q?" for IK and motion planning.
+
+    Parameters
+    ----------
+    client : int
+        PyBullet client holding ``robot`` and the obstacle bodies.
+    robot : UR5e
+        The robot, already loaded in ``client``.
+    apples : sequence of (center (3,), radius), keyword-only
+        Apple spheres (m); each is padded by ``apple_padding_m``.
+    apple_padding_m : float
+        Padding (m) added to every apple radius; default 0.02 as in the seed.
+    padded_spheres : sequence of (center (3,), radius)
+        Extra keep-out spheres (m), used as given (no padding added).
+    obstacle_body_ids : sequence of int
+        PyBullet bodies the arm must not touch (branches; see the module docstring on leaves).
+    ground_z_m : float or None
+        Height (m) of the ground plane; None disables the ground check. Default 0.
+    self_collision : bool
+        Check non-adjacent link pairs of the arm against each other. Default True.
+    """
+
+    def __init__(
+        self,
+        client: int,
+        robot: UR5e,
+        *,
+        apples: Sequence[tuple[ArrayLike, float]] = (),
+        apple_padding_m: float = 0.02,
+        padded_spheres: Sequence[tuple[ArrayLike, float]] = (),
+        obstacle_body_ids: Sequence[int] = (),
+        ground_z_m: float | None = 0.0,
+        self_collision: bool = True,
+    ) -> None:
+        if not isinstance(robot, UR5e):
+            raise TypeError(f"robot must be a UR5e, got {type(robot).__name__}")
+        if client != robot.client:
+            raise ValueError(f"client {client} differs from the robot's client {robot.client}")
+        self.client, self.robot = client, robot
+        self.sphere_centers, self.sphere_radii = _check_spheres(
+            apples, apple_padding_m, padded_spheres
+        )
+        n_bodies = p.getNumBodies(physicsClientId=client)
+        body_ids = {p.getBodyUniqueId(i, physicsClientId=client) for i in range(n_bodies)}
+        for body in obstacle_body_ids:
+            if body not in body_ids or body == robot.body_id:
+                raise ValueError(
+                    f"obstacle_body_ids must name bodies in client {client} other than the robot "
+                    f"({sorted(body_ids - {robot.body_id})}), got {body!r}"
+                )
+        self.obstacle_body_ids = tuple(int(b) for b in obstacle_body_ids)
+        if ground_z_m is not None and not math.isfinite(ground_z_m):
+            raise ValueError(f"ground_z_m must be finite or None, got {ground_z_m!r}")
+        self.ground_z_m = ground_z_m
+        links_with_shapes = sorted({s.link for s in robot.shapes}, key=robot.link_names.index)
+        self.self_pairs: tuple[tuple[str, str], ...] = (
+            tuple(
+                (a, b)
+                for a, b in itertools.combinations(links_with_shapes, 2)
+                if frozenset((a, b)) not in ALLOWED_SELF_PAIRS
+            )
+            if self_collision
+            else ()
+        )
+        self._table = _ShapeTable(robot.shapes, robot.link_names)
+        self.n_checks = 0
+
+    @property
+    def spheres(self) -> list[tuple[FloatArray, float]]:
+        """The keep-out spheres (centre, padded radius) in the order used by :class:`Contact`."""
+        return [(c, float(r)) for c, r in zip(self.sphere_centers, self.sphere_radii, strict=True)]
+
+    def _frames(self, q: FloatArray) -> FloatArray:
+        """(9, 4, 4) world frames in the order of :attr:`UR5e.link_names`."""
+        frames = np.empty((N_JOINTS + 3, 4, 4), dtype=np.float64)
+        frames[0] = self.robot.world_from_base
+        links = self.robot.link_frames(q)
+        frames[1 : N_JOINTS + 2] = links
+        frames[N_JOINTS + 2] = links[N_JOINTS] @ self.robot.tool0_from_camera
+        return frames
+
+    def _analytic_contact(self, q: FloatArray) -> Contact | None:
+        table = self._table
+        a, b, rot = table.world_ends(self._frames(q))
+        best: Contact | None = None
+        if self.ground_z_m is not None:
+            gaps = np.where(table.on_ground, np.inf, table.lowest_z(a, b, rot) - self.ground_z_m)
+            i = int(np.argmin(gaps))
+            if gaps[i] <= 0.0:
+                best = Contact(table.shapes[i].link, "ground", float(gaps[i]))
+        if len(self.sphere_radii):
+            # Broad phase: each shape's bounding ball against each sphere.
+            mid = (a + b) / 2.0
+            reach = np.linalg.norm(b - a, axis=1) / 2.0 + table.bound_radius
+            diff = self.sphere_centers[None, :, :] - mid[:, None, :]
+            near = (
+                np.einsum("sni,sni->sn", diff, diff)
+                <= (reach[:, None] + self.sphere_radii[None, :]) ** 2
+            )
+            cols = np.flatnonzero(np.any(near, axis=0))
+            if len(cols):
+                centres, radii = self.sphere_centers[cols], self.sphere_radii[cols]
+                gaps = table.sphere_gaps(a, b, rot, centres) - radii[None, :]
+                s, k = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+                if gaps[s, k] <= 0.0 and (best is None or gaps[s, k] < best.distance_m):
+                    best = Contact(table.shapes[s].link, f"sphere {cols[k]}", float(gaps[s, k]))
+        return best
+
+    def _pybullet_contact(self) -> Contact | None:
+        body, cid = self.robot.body_id, self.client
+        for a, b in self.self_pairs:
+            pts = p.getClosestPoints(
+                body,
+                body,
+                0.0,
+                self.robot.link_index(a),
+                self.robot.link_index(b),
+                physicsClientId=cid,
+            )
+            if pts:
+                return Contact(a, b, float(min(pt[8] for pt in pts)))
+        for obstacle in self.obstacle_body_ids:
+            pts = p.getClosestPoints(body, obstacle, 0.0, physicsClientId=cid)
+            if pts:
+                pt = min(pts, key=lambda x: x[8])
+                link = self._link_name(int(pt[3]))
+                return Contact(link, f"body {obstacle}", float(pt[8]))
+        return None
+
+    def _link_name(self, index: int) -> str:
+        for name in self.robot.link_names:
+            if self.robot.link_index(name) == index:
+                return name
+        return f"link {index}"
+
+    def first_contact(self, q: ArrayLike) -> Contact | None:
+        """The first collision found at joints ``q`` (rad), or None if ``q`` is free.
+
+        Order: ground and spheres (analytic), then self-collision and obstacle bodies (PyBullet).
+        The robot's joint state in the client is restored before returning.
+        """
+        qa = check_joints(q)
+        self.n_checks += 1
+        contact = self._analytic_contact(qa)
+        if contact is not None or not (self.self_pairs or self.obstacle_body_ids):
+            return contact
+        saved = self.robot.joints()
+        try:
+            self.robot.set_joints(qa)
+            return self._pybullet_contact()
+        finally:
+            self.robot.set_joints(saved)
+
+    def in_collision(self, q: ArrayLike) -> bool:
+        """Whether joints ``q`` (rad, shape (6,)) collide with anything checked."""
+        return self.first_contact(q) is not None
