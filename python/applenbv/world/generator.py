@@ -87,7 +87,7 @@ def generate_scene(
     seed
         Seed of ``numpy.random.default_rng``; same seed and arguments → identical scene.
     n_apples
-        Number of apples, 1..12.
+        Number of apples, 1..30.
     radius_range_m
         ``(min, max)`` apple radius in m, 0.01 ≤ min ≤ max ≤ 0.08.
     leaf_density
@@ -108,8 +108,8 @@ def generate_scene(
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-    if isinstance(n_apples, bool) or not isinstance(n_apples, int) or not 1 <= n_apples <= 12:
-        raise ValueError(f"n_apples must be an int in 1..12, got {n_apples!r}")
+    if isinstance(n_apples, bool) or not isinstance(n_apples, int) or not 1 <= n_apples <= 30:
+        raise ValueError(f"n_apples must be an int in 1..30, got {n_apples!r}")
     if isinstance(n_branches, bool) or not isinstance(n_branches, int) or not 0 <= n_branches <= 10:
         raise ValueError(f"n_branches must be an int in 0..10, got {n_branches!r}")
     try:

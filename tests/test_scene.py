@@ -1,0 +1,232 @@
+"""Scenes: dataclasses, the TOML format (exact round trips) and precise error messages."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from applenbv.world import (
+    Apple,
+    Branch,
+    CameraConfig,
+    Leaf,
+    Scene,
+    SceneError,
+    generate_scene,
+    load_scene,
+    resolve_scene,
+    save_scene,
+    scene_from_toml,
+    scene_to_toml,
+    seed_scene,
+)
+
+SEED_CENTERS = [
+    (0.800, -0.0749, 0.615),
+    (0.747, 0.111, 0.674),
+    (0.829, -0.200, 0.724),
+    (0.832, 0.069, 0.516),
+    (0.874, -0.192, 0.516),
+]
+
+ISSUE_EXAMPLE = """\
+name = "seed"
+[robot]
+base = [0.0, 0.0, 0.0]          # UR5e base in world (m); the arm faces +x
+[camera]                         # all optional; defaults as above
+width = 640
+height = 480
+hfov_deg = 62.4
+near_m = 0.01
+far_m = 1.0
+[[apples]]
+center = [0.800, -0.0749, 0.615]
+radius = 0.0487
+"""
+
+
+def test_seed_scene_is_the_seed() -> None:
+    scene = seed_scene()
+    assert scene.name == "seed"
+    assert scene.robot_base == (0.0, 0.0, 0.0)
+    assert scene.camera == CameraConfig()
+    assert [a.center for a in scene.apples] == SEED_CENTERS
+    assert all(a.radius == 0.0487 for a in scene.apples)
+    assert scene.leaves == () and scene.branches == ()
+
+
+def test_issue_example_parses() -> None:
+    scene = scene_from_toml(ISSUE_EXAMPLE)
+    assert scene.apples == (Apple(center=(0.8, -0.0749, 0.615), radius=0.0487),)
+    assert scene.camera == CameraConfig()
+
+
+def test_minimal_file_uses_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "tiny.toml"
+    path.write_text("[[apples]]\ncenter = [0.8, 0, 0.6]\nradius = 0.04\n")
+    scene = load_scene(path)
+    assert scene.name == "tiny"  # from the file name
+    assert scene.robot_base == (0.0, 0.0, 0.0)
+    assert scene.camera == CameraConfig()
+    assert scene.apples[0].center == (0.8, 0.0, 0.6)
+
+
+def test_seed_round_trip_is_exact(tmp_path: Path) -> None:
+    scene = seed_scene()
+    text = scene_to_toml(scene)
+    assert scene_from_toml(text) == scene
+    path = tmp_path / "seed.toml"
+    save_scene(scene, path)
+    assert path.read_text(encoding="utf-8") == text
+    assert load_scene(path) == scene
+    assert scene_to_toml(load_scene(path)) == text
+
+
+def test_generated_scene_with_occluders_round_trips() -> None:
+    scene = generate_scene(11, leaf_density=0.8, n_branches=4)
+    assert scene.leaves and scene.branches
+    text = scene_to_toml(scene)
+    again = scene_from_toml(text)
+    assert again == scene
+    assert scene_to_toml(again) == text
+
+
+finite = st.floats(min_value=-10.0, max_value=10.0, allow_nan=False, allow_infinity=False)
+positive = st.floats(min_value=1e-6, max_value=1.0, allow_nan=False, allow_infinity=False)
+vec3 = st.tuples(finite, finite, finite)
+
+
+@given(
+    name=st.text(min_size=1, max_size=20),
+    base=vec3,
+    apples=st.lists(st.tuples(vec3, positive), max_size=4),
+    branch_radius=positive,
+    leaf_axes=st.tuples(positive, positive),
+)
+def test_any_scene_round_trips_exactly(
+    name: str,
+    base: tuple[float, float, float],
+    apples: list[tuple[tuple[float, float, float], float]],
+    branch_radius: float,
+    leaf_axes: tuple[float, float],
+) -> None:
+    """Names with any characters and floats of any bit pattern survive TOML -> Scene -> TOML."""
+    scene = Scene(
+        name=name,
+        robot_base=base,
+        camera=CameraConfig(width=64, height=48, hfov_deg=55.5, depth_noise_m_per_m2=1e-3),
+        apples=tuple(Apple(center=c, radius=r) for c, r in apples),
+        leaves=(
+            Leaf(
+                center=(0.7, 0.1, 0.5),
+                normal=(-1.0, 0.0, 0.3),
+                major_axis=(0.0, 1.0, 0.0),
+                semi_axes=leaf_axes,
+            ),
+        ),
+        branches=(Branch(start=(0.9, 0.0, 0.3), end=(0.9, 0.1, 0.8), radius=branch_radius),),
+    )
+    text = scene_to_toml(scene)
+    assert scene_from_toml(text) == scene
+    assert scene_to_toml(scene_from_toml(text)) == text
+
+
+@pytest.mark.parametrize(
+    ("body", "field", "problem"),
+    [
+        ("[[apples]]\ncenter = [0.8, 0.0, 0.6]\n", "apples[0].radius", "missing"),
+        ("[[apples]]\ncenter = [0.8, 0.0, 0.6]\nradius = -0.04\n", "apples[0].radius", "> 0"),
+        ("[[apples]]\ncenter = [0.8, 0.0]\nradius = 0.04\n", "apples[0].center", "3 numbers"),
+        ('[[apples]]\ncenter = [0.8, "a", 0.6]\nradius = 0.04\n', "apples[0].center", "3 numbers"),
+        ("[[apples]]\ncenter = [0.8, 0.0, 0.6]\nradius = nan\n", "apples[0].radius", "finite"),
+        ("[[apples]]\ncentre = [0.8, 0.0, 0.6]\nradius = 0.04\n", "apples[0]", "unknown key"),
+        ("[camera]\nwidth = 640.0\n", "camera.width", "integer"),
+        ("[camera]\nhfov_deg = 400\n", "camera.hfov_deg", "[1, 170]"),
+        ("[camera]\nfar_m = 0.001\n", "camera.far_m", "near_m"),
+        ("[camera]\nzoom = 2\n", "camera", "unknown key"),
+        ("[robot]\nbase = [0, 0]\n", "robot.base", "3 numbers"),
+        ("name = 3\n", "name", "non-empty string"),
+        ("apples = 3\n", "apples", "array of tables"),
+        ("colour = 1\n", "top level", "unknown key"),
+        (
+            "[[leaves]]\ncenter = [0.7, 0, 0.6]\nnormal = [1, 0, 0]\nmajor_axis = [2, 0, 0]\n"
+            "semi_axes = [0.04, 0.02]\n",
+            "leaves[0].major_axis",
+            "parallel",
+        ),
+        (
+            "[[leaves]]\ncenter = [0.7, 0, 0.6]\nnormal = [1, 0, 0]\nmajor_axis = [0, 1, 0]\n"
+            "semi_axes = [0.04]\n",
+            "leaves[0].semi_axes",
+            "2 numbers",
+        ),
+        (
+            "[[leaves]]\ncenter = [0.7, 0, 0.6]\nnormal = [1, 0, 0]\nmajor_axis = [0, 1, 0]\n"
+            "semi_axes = [0.04, 0.02]\ncolor = [250, 10, 10]\n",
+            "leaves[0].color",
+            "red-hued",
+        ),
+        (
+            "[[branches]]\nstart = [0.9, 0, 0.3]\nend = [0.9, 0, 0.3]\nradius = 0.01\n",
+            "branches[0].end",
+            "differ",
+        ),
+        (
+            "[[branches]]\nstart = [0.9, 0, 0.3]\nend = [0.9, 0, 0.8]\nradius = 0.01\n"
+            "color = [300, 0, 0]\n",
+            "branches[0].color",
+            "0..255",
+        ),
+        ("[[apples]\ncenter = 1\n", "", "invalid TOML"),
+    ],
+)
+def test_bad_files_name_file_field_and_problem(
+    tmp_path: Path, body: str, field: str, problem: str
+) -> None:
+    path = tmp_path / "bad_scene.toml"
+    path.write_text(body)
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    message = str(info.value)
+    assert message.startswith(str(path) + ": ")
+    assert field in message
+    assert problem in message
+
+
+def test_missing_file_is_a_scene_error(tmp_path: Path) -> None:
+    with pytest.raises(SceneError, match="cannot read"):
+        load_scene(tmp_path / "nope.toml")
+
+
+def test_scene_error_is_a_value_error() -> None:
+    assert issubclass(SceneError, ValueError)
+
+
+def test_dataclasses_validate_and_are_frozen() -> None:
+    with pytest.raises(ValueError, match="Apple.radius"):
+        Apple(center=(0.0, 0.0, 0.0), radius=0.0)
+    with pytest.raises(ValueError, match="Apple.center"):
+        Apple(center=(0.0, math.inf, 0.0), radius=0.1)
+    with pytest.raises(ValueError, match="Scene.name"):
+        Scene(name="")
+    apple = Apple(center=(1, 2, 3), radius=1)  # type: ignore[arg-type]
+    assert apple.center == (1.0, 2.0, 3.0) and isinstance(apple.radius, float)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        apple.radius = 2.0  # type: ignore[misc]
+
+
+def test_resolve_scene(tmp_path: Path) -> None:
+    assert resolve_scene("seed") == seed_scene()
+    assert resolve_scene("generated:5") == generate_scene(5)
+    path = tmp_path / "s.toml"
+    save_scene(generate_scene(2), path)
+    assert resolve_scene(str(path)) == generate_scene(2)
+    with pytest.raises(SceneError, match="integer SEED"):
+        resolve_scene("generated:abc")
+    with pytest.raises(SceneError, match="no such file"):
+        resolve_scene(str(tmp_path / "missing.toml"))
