@@ -1,0 +1,364 @@
+"""The ``applenbv`` command line.
+
+``applenbv run`` runs one episode and writes its results; more subcommands (``experiment``,
+``bench``) register themselves in :data:`SUBCOMMANDS` the same way ``run`` does.
+
+Exit status: 0 on success, 2 for a bad command line, scene or value (one line on stderr, no
+traceback), 1 when the run itself fails (one line on stderr; ``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import math
+import shlex
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn, TextIO
+
+if TYPE_CHECKING:
+    from applenbv.episode import EpisodeResult, ViewRecord
+    from applenbv.metrics import ControlReference, EpisodeMetrics
+    from applenbv.world.scene import Scene
+
+#: Exit status of a bad command line or value.
+EXIT_USAGE = 2
+#: Exit status of a failed run.
+EXIT_FAILURE = 1
+
+
+class UsageError(Exception):
+    """A bad command line or value: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``<prog>: error: <message>`` and exit with status 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _image_size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 160x120, got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
+def _add_run(subparsers: argparse._SubParsersAction[_Parser]) -> None:
+    from applenbv.planners import planner_names
+
+    run = subparsers.add_parser(
+        "run",
+        help="run one NBV episode and write its results",
+        description="Run one episode: scan, fit, plan, move until the planner stops or --views "
+        "moves were made; print a live per-view table, the per-apple metrics against the ground "
+        "truth and a summary; write result.json, points.ply, the map and PNGs to --out.",
+    )
+    run.add_argument(
+        "--scene", default="seed", help="seed | FILE.toml | generated:SEED (default seed)"
+    )
+    run.add_argument(
+        "--planner", default="nbv", choices=planner_names(), help="view planner (default nbv)"
+    )
+    run.add_argument(
+        "--views",
+        type=_non_negative_int,
+        default=None,
+        help="moves after the start scan (default: until the planner stops)",
+    )
+    run.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default 0)")
+    run.add_argument(
+        "--out", type=Path, default=None, help="output directory (default ./applenbv-out/<time>/)"
+    )
+    run.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
+    run.add_argument(
+        "--voxel-size", type=_positive_float, default=0.01, help="voxel size in m (default 0.01)"
+    )
+    run.add_argument(
+        "--image-size",
+        type=_image_size,
+        default=None,
+        help="render WIDTHxHEIGHT images instead of the scene's camera size (same FOV)",
+    )
+    run.add_argument(
+        "--no-control",
+        action="store_true",
+        help="skip the control scan (coverage_vs_control is then null)",
+    )
+    run.add_argument(
+        "--cache-dir", type=Path, default=None, help="control cache (default ~/.cache/applenbv)"
+    )
+    run.add_argument("--no-images", action="store_true", help="do not write the PNGs")
+    run.add_argument("--quiet", action="store_true", help="print only the summary")
+    run.add_argument("--debug", action="store_true", help="show the traceback of a failure")
+    run.set_defaults(handler=cmd_run)
+
+
+#: Functions that add a subcommand to the parser (each sets ``handler`` on its sub-parser).
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [_add_run]
+
+
+def build_parser() -> _Parser:
+    """The ``applenbv`` argument parser with every subcommand."""
+    parser = _Parser(
+        prog="applenbv",
+        description="Next-best-view planning for finding and sizing apples (simulated UR5e).",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for add in SUBCOMMANDS:
+        add(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``applenbv`` console script.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        status: int = args.handler(args)
+    except UsageError as exc:
+        print(f"applenbv {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"applenbv {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if getattr(args, "debug", False):
+            raise
+        print(
+            f"applenbv {args.command}: error: {type(exc).__name__}: {exc} (--debug for details)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    return status
+
+
+# ---------------------------------------------------------------------------------------------
+# applenbv run
+
+
+def _load_scene(args: argparse.Namespace) -> Scene:
+    from applenbv.episode import with_camera_size
+    from applenbv.world.scene import resolve_scene
+
+    try:
+        scene = resolve_scene(args.scene)
+        if args.image_size is not None:
+            scene = with_camera_size(scene, *args.image_size)
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc).splitlines()[0] if str(exc) else repr(exc)) from None
+    return scene
+
+
+def _out_dir(args: argparse.Namespace) -> Path:
+    if args.out is not None:
+        out: Path = args.out
+        return out
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+    base = Path("applenbv-out") / stamp
+    candidate, n = base, 1
+    while candidate.exists():
+        candidate = base.with_name(f"{stamp}-{n}")
+        n += 1
+    return candidate
+
+
+@dataclass
+class ProgressTable:
+    """Prints one row per view as it completes."""
+
+    stream: TextIO
+    enabled: bool = True
+    header_printed: bool = False
+
+    HEADER = (
+        f"{'view':>4} {'kind':<5} {'apple':>5} {'bin':>3} {'reached':<24} {'raw pts':>8} "
+        f"{'+voxels':>8} {'voxels':>7} {'spheres':>7} {'select ms':>9} {'ik ms':>7} "
+        f"{'motion ms':>9}"
+    )
+
+    def __call__(self, view: ViewRecord) -> None:
+        """Print the row of ``view``."""
+        if not self.enabled:
+            return
+        if not self.header_printed:
+            print(self.HEADER, file=self.stream)
+            self.header_printed = True
+        reached = "yes" if view.reached else f"no: {view.reason}"[:24]
+        t = view.times
+        print(
+            f"{view.index:>4} {view.kind:<5} {_opt(view.apple):>5} {_opt(view.bin):>3} "
+            f"{reached:<24} {view.n_raw_points:>8} {view.n_points_added:>8} {view.n_occupied:>7} "
+            f"{view.n_spheres:>7} {t.selection_ms:>9.2f} {t.ik_ms:>7.1f} {t.motion_ms:>9.1f}",
+            file=self.stream,
+            flush=True,
+        )
+
+
+def _opt(value: int | None) -> str:
+    return "-" if value is None else str(value)
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _control(args: argparse.Namespace, scene: Scene, stream: TextIO) -> ControlReference | None:
+    """The control reference (cached), unless disabled or the planner is the control itself."""
+    from applenbv.control import control_reference, default_cache_dir
+
+    if args.no_control or args.planner == "control":
+        return None
+    cache = args.cache_dir if args.cache_dir is not None else default_cache_dir()
+    if not args.quiet:
+        print(f"control reference (cache {cache}) ...", file=stream, flush=True)
+    reference, cached = control_reference(
+        scene, voxel_size_m=args.voxel_size, seed=args.seed, cache_dir=cache
+    )
+    if not args.quiet:
+        how = "from cache" if cached else "computed"
+        print(
+            f"control reference {how}: {reference.n_views} views, points per apple "
+            f"{reference.n_points}",
+            file=stream,
+            flush=True,
+        )
+    return reference
+
+
+def cmd_run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
+    """``applenbv run``: one episode, printed and written to the output directory."""
+    from applenbv.control import reference_from_result
+    from applenbv.episode import run_episode
+    from applenbv.metrics import evaluate_episode
+    from applenbv.results import write_outputs
+
+    out_stream = stream or sys.stdout
+    scene = _load_scene(args)
+    out = _out_dir(args)
+    control = _control(args, scene, out_stream)
+    if not args.quiet:
+        print(
+            f"episode: scene {scene.name} ({len(scene.apples)} apples), planner {args.planner}, "
+            f"views {'until the planner stops' if args.views is None else args.views}, "
+            f"seed {args.seed}",
+            file=out_stream,
+        )
+    result = run_episode(
+        scene,
+        args.planner,
+        max_views=args.views,
+        seed=args.seed,
+        voxel_size_m=args.voxel_size,
+        gui=args.gui,
+        on_view=ProgressTable(out_stream, enabled=not args.quiet),
+    )
+    if args.planner == "control" and not args.no_control:
+        control = reference_from_result(result, key="this-run")
+    metrics = evaluate_episode(result, control=control)
+    paths = write_outputs(
+        out,
+        result,
+        metrics,
+        command=shlex.join(["applenbv", *sys.argv[1:]]),
+        images=not args.no_images,
+    )
+    print_report(result, metrics, out_stream)
+    print(f"wrote {', '.join(str(p) for p in paths.values())}", file=out_stream)
+    return 0
+
+
+def print_report(result: EpisodeResult, metrics: EpisodeMetrics, stream: TextIO) -> None:
+    """Print the per-apple table, the summary and the definitions of the numbers."""
+    from applenbv.metrics import METRIC_DEFINITIONS
+
+    print("\nper true apple:", file=stream)
+    print(
+        f"{'apple':>5} {'est':>4} {'centre mm':>9} {'radius mm':>9} {'volume %':>9} "
+        f"{'points':>6} {'ctrl pts':>8} {'cov/ctrl':>8} {'surface':>7}",
+        file=stream,
+    )
+    for a in metrics.apples:
+        print(
+            f"{a.true_index:>5} {_opt(a.estimate_index):>4} {_fmt(a.center_error_mm, '.2f'):>9} "
+            f"{_fmt(a.radius_error_mm, '+.2f'):>9} {_fmt(a.volume_error_pct, '+.2f'):>9} "
+            f"{a.n_points:>6} {_opt(a.n_points_control):>8} "
+            f"{_fmt(a.coverage_vs_control, '.3f'):>8} {a.surface_coverage:>7.3f}",
+            file=stream,
+        )
+    m = metrics.means
+    selections = [v.times.selection_ms for v in result.views if v.kind == "move"]
+    print(
+        f"\nsummary: {metrics.n_matched}/{metrics.n_true} apples found "
+        f"(recall {metrics.recall:.3f}), {len(metrics.invented)} invented "
+        f"(precision {metrics.precision:.3f}); {result.n_moves} moves, "
+        f"{sum(1 for v in result.views if not v.reached)} unreachable; stop: {result.stop_reason}",
+        file=stream,
+    )
+    print(
+        f"  centre error mean {_fmt(m.get('center_error_mm_mean'), '.2f')} mm, "
+        f"|volume error| mean {_fmt(m.get('volume_error_pct_abs_mean'), '.2f')} %, "
+        f"radius error mean {_fmt(m.get('radius_error_mm_mean'), '+.2f')} mm",
+        file=stream,
+    )
+    print(
+        f"  coverage vs control mean {_fmt(m.get('coverage_vs_control_mean'), '.3f')}, "
+        f"surface coverage mean {_fmt(m.get('surface_coverage_mean'), '.3f')}; "
+        f"selection ms mean {_fmt(_mean(selections), '.2f')} max {_fmt(_max(selections), '.2f')}; "
+        f"wall {result.wall_ms / 1000.0:.1f} s",
+        file=stream,
+    )
+    print("\ndefinitions:", file=stream)
+    for name, text in METRIC_DEFINITIONS.items():
+        print(f"  {name}: {text}", file=stream)
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return sum(values) / len(values) if values else None
+
+
+def _max(values: Sequence[float]) -> float | None:
+    return max(values) if values else None
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,174 @@
+"""The control scan: the exhaustive reference behind ``coverage_vs_control``, cached per scene.
+
+The control runs the ``control`` planner (every front bin of every true apple plus grid views on
+shells around the apples' centroid, see :mod:`applenbv.planners`) and keeps, for every true apple,
+the keys of the occupied voxels attributed to it (:func:`applenbv.metrics.attribute_voxels`).
+The reference depends on the scene (its TOML, camera included), the voxel size, the planner
+settings and the seed, so all of them go into the cache key (a SHA-256). The cache is a directory
+of ``control-<key>.npz`` files: ``$APPLENBV_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/applenbv``
+or ``~/.cache/applenbv``; callers may pass their own directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from applenbv.episode import EpisodeResult, ViewCallback, run_episode
+from applenbv.metrics import ControlReference, MapSnapshot, attribute_voxels
+from applenbv.planners import PlannerConfig
+
+if TYPE_CHECKING:
+    from applenbv.world.scene import Scene
+
+#: Bump when the control's views or the attribution change (invalidates old cache files).
+CONTROL_VERSION = 1
+#: Moves the control may make (its planner stops by itself long before).
+CONTROL_MAX_MOVES = 10_000
+
+
+def default_cache_dir() -> Path:
+    """``$APPLENBV_CACHE_DIR``, else ``$XDG_CACHE_HOME/applenbv``, else ``~/.cache/applenbv``."""
+    explicit = os.environ.get("APPLENBV_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "applenbv"
+
+
+def control_key(
+    scene: Scene, *, voxel_size_m: float, seed: int, planner_config: PlannerConfig
+) -> str:
+    """SHA-256 of everything the control reference depends on."""
+    from applenbv.world.scene import scene_to_toml
+
+    payload = json.dumps(
+        {
+            "version": CONTROL_VERSION,
+            "scene": scene_to_toml(scene),
+            "voxel_size_m": voxel_size_m,
+            "seed": seed,
+            "planner": dataclasses.asdict(planner_config),
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()
+
+
+def reference_from_result(result: EpisodeResult, key: str) -> ControlReference:
+    """The control reference of a finished control episode."""
+    snap = MapSnapshot.of(result.voxel_map)
+    apples = result.scene.apples
+    labels = attribute_voxels(
+        snap.point_means,
+        np.array([a.center for a in apples], dtype=np.float64).reshape(-1, 3),
+        np.array([a.radius for a in apples], dtype=np.float64),
+        voxel_size_m=snap.voxel_size_m,
+    )
+    return ControlReference(
+        apple_keys=tuple(snap.keys[labels == i] for i in range(len(apples))),
+        n_views=result.n_moves + 1,
+        key=key,
+    )
+
+
+def _cache_path(cache_dir: Path, key: str) -> Path:
+    return cache_dir / f"control-{key}.npz"
+
+
+def load_reference(cache_dir: Path, key: str) -> ControlReference | None:
+    """The cached reference for ``key``, or ``None`` (also when the file is unreadable)."""
+    path = _cache_path(cache_dir, key)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            n = int(data["n_apples"])
+            keys = tuple(
+                np.asarray(data[f"apple_{i}"], dtype=np.int64).reshape(-1, 3) for i in range(n)
+            )
+            return ControlReference(apple_keys=keys, n_views=int(data["n_views"]), key=key)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def store_reference(cache_dir: Path, reference: ControlReference) -> Path:
+    """Write ``reference`` to the cache atomically; returns the file."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    path = _cache_path(cache_dir, reference.key)
+    arrays: dict[str, Any] = {f"apple_{i}": k for i, k in enumerate(reference.apple_keys)}
+    arrays["n_apples"] = np.int64(len(reference.apple_keys))
+    arrays["n_views"] = np.int64(reference.n_views)
+    fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def control_reference(
+    scene: Scene,
+    *,
+    voxel_size_m: float = 0.01,
+    seed: int = 0,
+    planner_config: PlannerConfig | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+    use_cache: bool = True,
+    on_view: ViewCallback | None = None,
+) -> tuple[ControlReference, bool]:
+    """The control reference of a scene, from the cache or by running the control.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene (its camera is used).
+    voxel_size_m : float
+        Map voxel size (m); must equal the episode's.
+    seed : int
+        Seed of the control episode.
+    planner_config : PlannerConfig, optional
+        Planner settings (the control's grid).
+    cache_dir : path-like, optional
+        Cache directory (default :func:`default_cache_dir`).
+    use_cache : bool
+        Read and write the cache (default True).
+    on_view : callable, optional
+        Progress callback of the control episode.
+
+    Returns
+    -------
+    tuple of (ControlReference, bool)
+        The reference and whether it came from the cache.
+    """
+    config = planner_config or PlannerConfig()
+    key = control_key(scene, voxel_size_m=voxel_size_m, seed=seed, planner_config=config)
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    if use_cache:
+        cached = load_reference(directory, key)
+        if cached is not None:
+            return cached, True
+    result = run_episode(
+        scene,
+        "control",
+        max_views=CONTROL_MAX_MOVES,
+        seed=seed,
+        voxel_size_m=voxel_size_m,
+        planner_config=config,
+        keep_images=False,
+        on_view=on_view,
+    )
+    reference = reference_from_result(result, key)
+    if use_cache:
+        store_reference(directory, reference)
+    return reference, False

@@ -1,0 +1,343 @@
+"""What an episode leaves on disk: result.json, points.ply, the map and the PNGs.
+
+Files written by :func:`write_outputs` into the output directory
+    ``result.json``  scene, planner, seed, views, fitted apples, ground truth, metrics and the
+                     definition of every metric (:func:`result_document`)
+    ``points.ply``   the fitter's input points (occupied voxels' point means) coloured by fitted
+                     apple, outliers grey; binary little-endian PLY with ``x y z`` (float32),
+                     ``red green blue`` (uchar) and ``apple`` (int32, -1 = outlier)
+    ``map.bin``      the final :class:`applenbv.VoxelMap` (:meth:`VoxelMap.save`)
+    ``scene.toml``   the scene, so the run can be repeated
+    ``views/view_NNN.png``  the RGB image of every reached view
+    ``scene.png``    a 3-D figure: points, fitted spheres (solid), true spheres (dashed black),
+                     camera poses (optical axes) numbered in order
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from applenbv.metrics import METRIC_DEFINITIONS, EpisodeMetrics
+
+if TYPE_CHECKING:
+    from applenbv.episode import EpisodeResult
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Version of the result.json layout.
+RESULT_SCHEMA_VERSION = 1
+
+#: Colours of fitted apples in points.ply and the figures (RGB 0..255), cycled.
+APPLE_COLORS: tuple[tuple[int, int, int], ...] = (
+    (228, 26, 28),
+    (55, 126, 184),
+    (77, 175, 74),
+    (152, 78, 163),
+    (255, 127, 0),
+    (166, 86, 40),
+    (247, 129, 191),
+    (23, 190, 207),
+    (188, 189, 34),
+    (31, 120, 180),
+)
+#: Colour of points that belong to no fitted apple.
+OUTLIER_COLOR = (128, 128, 128)
+
+
+def label_colors(labels: npt.ArrayLike) -> npt.NDArray[np.uint8]:
+    """``(N, 3)`` uint8 colour per label (:data:`APPLE_COLORS` cycled, grey for -1)."""
+    lab = np.asarray(labels, dtype=np.int64).reshape(-1)
+    palette = np.array(APPLE_COLORS, dtype=np.uint8)
+    colors = palette[np.mod(lab, len(palette))]
+    colors[lab < 0] = OUTLIER_COLOR
+    return colors
+
+
+def write_ply(path: str | os.PathLike[str], points: npt.ArrayLike, labels: npt.ArrayLike) -> None:
+    """Write points coloured by label as a binary little-endian PLY.
+
+    Parameters
+    ----------
+    path : path-like
+        Output file.
+    points : array_like
+        ``(N, 3)`` positions (m).
+    labels : array_like
+        ``(N,)`` apple index per point, -1 for none.
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    lab = np.asarray(labels, dtype=np.int64).reshape(-1)
+    if len(lab) != len(pts):
+        raise ValueError(f"labels must have one entry per point ({len(pts)}), got {len(lab)}")
+    vertex = np.empty(
+        len(pts),
+        dtype=[
+            ("x", "<f4"),
+            ("y", "<f4"),
+            ("z", "<f4"),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+            ("apple", "<i4"),
+        ],
+    )
+    vertex["x"], vertex["y"], vertex["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
+    colors = label_colors(lab)
+    vertex["red"], vertex["green"], vertex["blue"] = colors[:, 0], colors[:, 1], colors[:, 2]
+    vertex["apple"] = lab
+    header = (
+        "ply\n"
+        "format binary_little_endian 1.0\n"
+        "comment applenbv apple points (occupied voxel point means), coloured by fitted apple\n"
+        f"element vertex {len(pts)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+        "property int apple\n"
+        "end_header\n"
+    )
+    with open(os.fspath(path), "wb") as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(vertex.tobytes())
+
+
+def _finite_or_none(value: object) -> object:
+    """JSON cannot hold NaN/inf: map them to ``None``, recursing into containers."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def result_document(
+    result: EpisodeResult, metrics: EpisodeMetrics | None, *, command: str | None = None
+) -> dict[str, object]:
+    """The content of result.json.
+
+    Parameters
+    ----------
+    result : EpisodeResult
+        The episode.
+    metrics : EpisodeMetrics or None
+        Its ground-truth metrics (``None`` leaves ``metrics`` empty).
+    command : str, optional
+        The command line that produced it.
+
+    Returns
+    -------
+    dict
+        ``schema_version``, ``scene``, ``planner``, ``seed``, ``config``, ``stop_reason``,
+        ``wall_ms``, ``views``, ``apples``, ``ground_truth``, ``metrics``, ``definitions``,
+        ``timing_summary`` and ``command``; NaN and inf become ``null``.
+    """
+    scene = result.scene
+    doc: dict[str, object] = {
+        "schema_version": RESULT_SCHEMA_VERSION,
+        "scene": scene.name,
+        "planner": result.planner,
+        "seed": result.config.seed,
+        "config": {
+            "max_views": result.config.max_views,
+            "voxel_size_m": result.config.voxel_size_m,
+            "radius_range_m": list(result.config.radius_range_m),
+            "camera": {
+                "width": scene.camera.width,
+                "height": scene.camera.height,
+                "hfov_deg": scene.camera.hfov_deg,
+                "near_m": scene.camera.near_m,
+                "far_m": scene.camera.far_m,
+            },
+            "robot_base": list(scene.robot_base),
+        },
+        "stop_reason": result.stop_reason,
+        "n_moves": result.n_moves,
+        "wall_ms": result.wall_ms,
+        "views": [v.to_json() for v in result.views],
+        "apples": [a.to_json() for a in result.apples],
+        "ground_truth": [
+            {
+                "center": list(a.center),
+                "radius": a.radius,
+                "volume": 4.0 / 3.0 * math.pi * a.radius**3,
+            }
+            for a in scene.apples
+        ],
+        "metrics": {} if metrics is None else metrics.to_json(),
+        "definitions": dict(METRIC_DEFINITIONS),
+        "timing_summary": timing_summary(result),
+        "command": command,
+    }
+    return {key: _finite_or_none(value) for key, value in doc.items()}
+
+
+def timing_summary(result: EpisodeResult) -> dict[str, float]:
+    """Mean and max selection time over the move requests, and total time per stage (ms)."""
+    selections = [v.times.selection_ms for v in result.views if v.kind == "move"]
+    summary = {
+        "selection_ms_mean": float(np.mean(selections)) if selections else 0.0,
+        "selection_ms_max": float(np.max(selections)) if selections else 0.0,
+    }
+    for stage in ("render", "perception", "integration", "fitting", "selection", "ik", "motion"):
+        summary[f"{stage}_ms_total"] = float(
+            sum(getattr(v.times, f"{stage}_ms") for v in result.views)
+        )
+    return summary
+
+
+def write_json(path: str | os.PathLike[str], document: dict[str, object]) -> None:
+    """Write a document as indented JSON (strict: no NaN)."""
+    with open(os.fspath(path), "w", encoding="utf-8") as handle:
+        json.dump(document, handle, indent=2, allow_nan=False)
+        handle.write("\n")
+
+
+def save_view_images(directory: Path, images: Sequence[npt.NDArray[np.uint8]]) -> list[Path]:
+    """Save each RGB image as ``view_NNN.png`` in ``directory`` (created)."""
+    from matplotlib.image import imsave
+
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, rgb in enumerate(images):
+        path = directory / f"view_{i:03d}.png"
+        imsave(path, np.asarray(rgb, dtype=np.uint8))
+        paths.append(path)
+    return paths
+
+
+def _sphere_wire(center: Sequence[float], radius: float, n: int = 16) -> tuple[FloatArray, ...]:
+    """Mesh of a sphere for ``plot_wireframe``."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, n // 2 + 1))
+    x = center[0] + radius * np.cos(u) * np.sin(v)
+    y = center[1] + radius * np.sin(u) * np.sin(v)
+    z = center[2] + radius * np.cos(v)
+    return x, y, z
+
+
+def plot_scene(path: str | os.PathLike[str], result: EpisodeResult) -> None:
+    """Save the 3-D figure of the episode (points, fitted and true spheres, camera poses).
+
+    Parameters
+    ----------
+    path : path-like
+        Output PNG.
+    result : EpisodeResult
+        The episode.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
+
+    fig = Figure(figsize=(9, 8), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    pts = result.points
+    if len(pts):
+        colors = label_colors(result.labels).astype(np.float64) / 255.0
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1.5, c=colors, depthshade=False)
+    for apple in result.scene.apples:
+        ax.plot_wireframe(*_sphere_wire(apple.center, apple.radius), color="k", lw=0.4, ls="--")
+    for i, est in enumerate(result.apples):
+        color = np.array(APPLE_COLORS[i % len(APPLE_COLORS)]) / 255.0
+        ax.plot_wireframe(*_sphere_wire(list(est.center), est.radius), color=color, lw=0.6)
+    _plot_cameras(ax, result)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_title(
+        f"{result.scene.name} / {result.planner}: {len(result.apples)} apples fitted, "
+        f"{result.n_moves} moves\nblack dashed = truth, coloured = fitted, arrows = cameras"
+    )
+    _equal_axes(ax, result)
+    fig.savefig(os.fspath(path))
+
+
+def _plot_cameras(ax: object, result: EpisodeResult) -> None:
+    """Camera positions with their optical axes, numbered; failed requests as grey crosses."""
+    for view in result.views:
+        p = view.camera_position
+        if not view.reached:
+            ax.scatter([p[0]], [p[1]], [p[2]], marker="x", color="0.6", s=20)  # type: ignore[attr-defined]
+            continue
+        axis = 0.08 * np.asarray(view.camera_world_from_camera)[:, 2]
+        ax.quiver(p[0], p[1], p[2], axis[0], axis[1], axis[2], color="tab:blue", lw=1.2)  # type: ignore[attr-defined]
+        ax.text(p[0], p[1], p[2], str(view.index), fontsize=7)  # type: ignore[attr-defined]
+
+
+def _equal_axes(ax: object, result: EpisodeResult) -> None:
+    """Equal scale on the three axes around the apples and cameras."""
+    parts = [np.array([a.center for a in result.scene.apples]).reshape(-1, 3)]
+    parts.append(np.array([v.camera_position for v in result.views]).reshape(-1, 3))
+    if len(result.points):
+        parts.append(result.points)
+    every = np.vstack(parts)
+    middle = (every.max(axis=0) + every.min(axis=0)) / 2.0
+    half = max(float((every.max(axis=0) - every.min(axis=0)).max()) / 2.0, 0.1) + 0.05
+    ax.set_xlim(middle[0] - half, middle[0] + half)  # type: ignore[attr-defined]
+    ax.set_ylim(middle[1] - half, middle[1] + half)  # type: ignore[attr-defined]
+    ax.set_zlim(middle[2] - half, middle[2] + half)  # type: ignore[attr-defined]
+
+
+def write_outputs(
+    out_dir: str | os.PathLike[str],
+    result: EpisodeResult,
+    metrics: EpisodeMetrics | None,
+    *,
+    command: str | None = None,
+    images: bool = True,
+) -> dict[str, Path]:
+    """Write every output file of an episode into ``out_dir`` (created).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output directory.
+    result : EpisodeResult
+        The episode.
+    metrics : EpisodeMetrics or None
+        Its metrics.
+    command : str, optional
+        The command line, recorded in result.json.
+    images : bool
+        Write the PNGs (the view images and the 3-D figure).
+
+    Returns
+    -------
+    dict
+        Path of each file written, by role (``result``, ``points``, ``map``, ``scene``,
+        ``figure``, ``views``).
+    """
+    from applenbv.world.scene import scene_to_toml
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "result": out / "result.json",
+        "points": out / "points.ply",
+        "map": out / "map.bin",
+        "scene": out / "scene.toml",
+    }
+    write_json(paths["result"], result_document(result, metrics, command=command))
+    write_ply(paths["points"], result.points, result.labels)
+    result.voxel_map.save(os.fspath(paths["map"]))
+    paths["scene"].write_text(scene_to_toml(result.scene), encoding="utf-8")
+    if images:
+        save_view_images(out / "views", result.images)
+        paths["views"] = out / "views"
+        paths["figure"] = out / "scene.png"
+        plot_scene(paths["figure"], result)
+    return paths

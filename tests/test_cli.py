@@ -1,0 +1,100 @@
+"""The ``applenbv`` command line: bad input is one line on stderr and a non-zero exit."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from applenbv.cli import EXIT_USAGE, build_parser, main
+
+
+def _one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert "Traceback" not in captured.err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["run", "--planner", "best"], "invalid choice: 'best'"),
+        (["run", "--views", "-1"], "expected a non-negative integer, got '-1'"),
+        (["run", "--views", "three"], "expected a non-negative integer, got 'three'"),
+        (["run", "--seed", "1.5"], "expected a non-negative integer, got '1.5'"),
+        (["run", "--voxel-size", "0"], "expected a positive number, got '0'"),
+        (["run", "--image-size", "160-120"], "expected WIDTHxHEIGHT"),
+        (["run", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+        (["fly"], "invalid choice: 'fly'"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(
+    argv: list[str], fragment: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each bad argument: exit status 2, exactly one stderr line that says what was wrong."""
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == EXIT_USAGE
+    assert fragment in _one_error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    ("scene", "fragment"),
+    [
+        ("no-such-scene.toml", "no such file"),
+        ("generated:abc", "integer SEED"),
+    ],
+)
+def test_unknown_scene_exits_2_with_one_line(
+    scene: str, fragment: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An unknown scene spec is reported in one line with exit status 2, nothing written."""
+    out = tmp_path / "out"
+    status = main(["run", "--scene", scene, "--out", str(out)])
+    assert status == EXIT_USAGE
+    line = _one_error_line(capsys)
+    assert line.startswith("applenbv run: error:")
+    assert fragment in line
+    assert not out.exists()
+
+
+def test_malformed_scene_file_names_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A scene file with a bad field: one line naming the file, exit status 2."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[apples]]\ncenter = [0.8, 0.0]\nradius = 0.04\n')
+    status = main(["run", "--scene", str(bad), "--out", str(tmp_path / "out")])
+    assert status == EXIT_USAGE
+    assert "bad.toml" in _one_error_line(capsys)
+
+
+def test_parser_lists_the_run_options() -> None:
+    """``run`` has every flag of issue 5 with the documented defaults."""
+    args = build_parser().parse_args(["run"])
+    assert (args.scene, args.planner, args.views, args.seed, args.out, args.gui) == (
+        "seed",
+        "nbv",
+        None,
+        0,
+        None,
+        False,
+    )
+
+
+def test_console_entry_point_runs_as_module() -> None:
+    """``python -m applenbv run --planner nope`` exits 2 with one line and no traceback."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "applenbv", "run", "--planner", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == EXIT_USAGE
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
