@@ -28,9 +28,7 @@ def client() -> Iterator[int]:
     p.disconnect(physicsClientId=cid)
 
 
-def look_pose(
-    position: np.ndarray, target: np.ndarray, *, roll_rad: float = 0.0
-) -> np.ndarray:
+def look_pose(position: np.ndarray, target: np.ndarray, *, roll_rad: float = 0.0) -> np.ndarray:
     """OpenCV camera pose at ``position`` looking at ``target``, rolled about the optical axis."""
     z = target - position
     z = z / np.linalg.norm(z)
@@ -53,7 +51,9 @@ def add_wall(client: int, distance_m: float) -> int:
         p.GEOM_BOX, halfExtents=half, rgbaColor=[0.3, 0.5, 0.8, 1], physicsClientId=client
     )
     return int(
-        p.createMultiBody(0, -1, vis, basePosition=[distance_m + 0.05, 0, 0], physicsClientId=client)
+        p.createMultiBody(
+            0, -1, vis, basePosition=[distance_m + 0.05, 0, 0], physicsClientId=client
+        )
     )
 
 
@@ -113,7 +113,7 @@ def test_d435_preset_is_valid_and_noisy() -> None:
     ],
 )
 def test_bad_config_values_name_the_field(kwargs: dict[str, object], field: str) -> None:
-    with pytest.raises(ValueError, match=f"CameraConfig.{field}"):
+    with pytest.raises(ValueError, match=rf"CameraConfig\.{field}"):
         CameraConfig(**kwargs)  # type: ignore[arg-type]
 
 

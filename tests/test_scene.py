@@ -57,7 +57,8 @@ def test_seed_scene_is_the_seed() -> None:
     assert scene.camera == CameraConfig()
     assert [a.center for a in scene.apples] == SEED_CENTERS
     assert all(a.radius == 0.0487 for a in scene.apples)
-    assert scene.leaves == () and scene.branches == ()
+    assert scene.leaves == ()
+    assert scene.branches == ()
 
 
 def test_issue_example_parses() -> None:
@@ -89,7 +90,8 @@ def test_seed_round_trip_is_exact(tmp_path: Path) -> None:
 
 def test_generated_scene_with_occluders_round_trips() -> None:
     scene = generate_scene(11, leaf_density=0.8, n_branches=4)
-    assert scene.leaves and scene.branches
+    assert scene.leaves
+    assert scene.branches
     text = scene_to_toml(scene)
     again = scene_from_toml(text)
     assert again == scene
@@ -208,14 +210,15 @@ def test_scene_error_is_a_value_error() -> None:
 
 
 def test_dataclasses_validate_and_are_frozen() -> None:
-    with pytest.raises(ValueError, match="Apple.radius"):
+    with pytest.raises(ValueError, match=r"Apple\.radius"):
         Apple(center=(0.0, 0.0, 0.0), radius=0.0)
-    with pytest.raises(ValueError, match="Apple.center"):
+    with pytest.raises(ValueError, match=r"Apple\.center"):
         Apple(center=(0.0, math.inf, 0.0), radius=0.1)
-    with pytest.raises(ValueError, match="Scene.name"):
+    with pytest.raises(ValueError, match=r"Scene\.name"):
         Scene(name="")
-    apple = Apple(center=(1, 2, 3), radius=1)  # type: ignore[arg-type]
-    assert apple.center == (1.0, 2.0, 3.0) and isinstance(apple.radius, float)
+    apple = Apple(center=(1, 2, 3), radius=1)
+    assert apple.center == (1.0, 2.0, 3.0)
+    assert isinstance(apple.radius, float)
     with pytest.raises(dataclasses.FrozenInstanceError):
         apple.radius = 2.0  # type: ignore[misc]
 

@@ -10,6 +10,8 @@ Modules: :mod:`~applenbv.world.scene` (scene dataclasses and the TOML format),
 from applenbv.world.camera import CameraConfig, Frame, Intrinsics, render
 from applenbv.world.generator import generate_scene
 from applenbv.world.perception import Scan, apple_points, deproject, red_mask
+from applenbv.world.robot import CollisionChecker, IkResult, UR5e, solve_ik
+from applenbv.world.robot.motion import MotionResult, plan_motion
 from applenbv.world.scene import (
     Apple,
     Branch,
@@ -29,18 +31,23 @@ __all__ = [
     "Apple",
     "Branch",
     "CameraConfig",
+    "CollisionChecker",
     "Frame",
+    "IkResult",
     "Intrinsics",
     "Leaf",
+    "MotionResult",
     "MoveResult",
     "Scan",
     "Scene",
     "SceneError",
+    "UR5e",
     "World",
     "apple_points",
     "deproject",
     "generate_scene",
     "load_scene",
+    "plan_motion",
     "red_mask",
     "render",
     "resolve_scene",
@@ -48,4 +55,5 @@ __all__ = [
     "scene_from_toml",
     "scene_to_toml",
     "seed_scene",
+    "solve_ik",
 ]

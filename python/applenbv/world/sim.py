@@ -35,6 +35,7 @@ from applenbv.world.camera import CameraConfig, Frame, render
 from applenbv.world.meshes import apple_mesh_obj_path, ellipse_disc
 from applenbv.world.perception import Scan, apple_points
 from applenbv.world.robot import CollisionChecker, UR5e, solve_ik
+from applenbv.world.robot.motion import plan_motion
 from applenbv.world.scene import APPLE_COLOR, Branch, Leaf, Scene
 
 __all__ = ["APPLE_PADDING_M", "MoveResult", "World"]
@@ -169,6 +170,7 @@ class World:
         if self.client < 0:
             raise RuntimeError("could not connect to PyBullet")
         self._closed = False
+        self._gui = gui
         try:
             if gui:
                 p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.client)
@@ -341,8 +343,6 @@ class World:
             Never raises for an unreachable or blocked pose: ``success`` is False and ``reason``
             says why; the joints are unchanged then.
         """
-        from applenbv.world.robot import plan_motion  # type: ignore[attr-defined]
-
         self._check_open()
         pos = np.asarray(position, dtype=np.float64)
         rot = np.asarray(world_from_camera, dtype=np.float64)
@@ -370,9 +370,8 @@ class World:
                 angle_error_rad=ik.angle_error_rad,
                 path_length_rad=0.0,
             )
-        t0 = time.perf_counter()
         motion = plan_motion(self.robot, checker, q_start, ik.q, seed=move_seed)
-        motion_ms = (time.perf_counter() - t0) * 1e3
+        motion_ms = motion.motion_ms
         if not motion.success:
             self.robot.set_joints(q_start)
             return MoveResult(
@@ -384,11 +383,14 @@ class World:
                 angle_error_rad=ik.angle_error_rad,
                 path_length_rad=0.0,
             )
-        path = np.asarray(motion.path, dtype=np.float64)
-        for q in path:
+        # Kinematic execution along the planned (collision-checked) path; scans are taken at
+        # rest, so no dynamics. In the GUI the motion is played back at ~240 waypoints/s.
+        for q in motion.path:
             self.robot.set_joints(q)
+            if self._gui:
+                time.sleep(1.0 / 240.0)
         self.robot.set_joints(ik.q)
-        length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if len(path) else 0.0
+        length = motion.path_length_rad
         return MoveResult(
             success=True,
             reason="ok",

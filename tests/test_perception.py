@@ -1,0 +1,133 @@
+"""Perception: the red HSV filter, deprojection and apple_points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from applenbv.world import World, apple_points, deproject, generate_scene, red_mask
+from applenbv.world.camera import CameraConfig, Frame, Intrinsics, render
+
+
+def _pixels(colors: list[tuple[int, int, int]]) -> np.ndarray:
+    return np.array(colors, dtype=np.uint8).reshape(1, -1, 3)
+
+
+def test_red_filter_thresholds_and_hue_wrap() -> None:
+    accepted = [
+        (255, 0, 0),  # pure red
+        (153, 0, 0),  # shaded red (HSV value 0.6)
+        (60, 0, 0),  # dark red, value 0.235
+        (255, 60, 0),  # hue +14.1 deg
+        (255, 0, 60),  # hue -14.1 deg = 345.9 deg (wraps around 0)
+        (255, 100, 100),  # saturation 0.61
+    ]
+    rejected = [
+        (255, 70, 0),  # hue +16.5 deg
+        (255, 0, 70),  # hue -16.5 deg
+        (40, 0, 0),  # too dark, value 0.157
+        (255, 140, 140),  # too pale, saturation 0.45
+        (128, 128, 128),  # grey
+        (255, 255, 255),  # background white
+        (40, 140, 30),  # leaf green
+        (110, 75, 40),  # branch brown (hue 30 deg)
+        (0, 0, 0),
+    ]
+    mask = red_mask(_pixels(accepted + rejected))[0]
+    assert mask[: len(accepted)].all()
+    assert not mask[len(accepted) :].any()
+
+
+def test_red_filter_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="uint8"):
+        red_mask(np.zeros((4, 4, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        red_mask(np.zeros((4, 4), dtype=np.uint8))
+
+
+def _synthetic_frame(depth: np.ndarray, pose: np.ndarray) -> Frame:
+    h, w = depth.shape
+    return Frame(
+        rgb=np.zeros((h, w, 3), dtype=np.uint8),
+        depth_m=depth.astype(np.float32),
+        segmentation=np.full((h, w), -1, dtype=np.int32),
+        world_from_camera=pose,
+        intrinsics=Intrinsics(100.0, 100.0, (w - 1) / 2, (h - 1) / 2),
+    )
+
+
+def test_deproject_uses_pixel_centres_and_the_pose() -> None:
+    depth = np.full((3, 5), 2.0)
+    depth[0, 0] = np.nan  # invalid
+    depth[2, 4] = 5.0  # far
+    pose = np.eye(4)
+    pose[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    pose[:3, 3] = [1.0, 2.0, 3.0]
+    frame = _synthetic_frame(depth, pose)
+    points = deproject(frame, np.ones((3, 5), dtype=bool), max_depth_m=4.0)
+    assert points.shape == (13, 3)
+    # pixel (u=2, v=1) is the principal point: the optical axis, 2 m ahead along world +x
+    centre = points[1 * 5 + 2 - 1]  # minus the dropped (0, 0)
+    np.testing.assert_allclose(centre, [3.0, 2.0, 3.0])
+    # pixel (u=4, v=1): 2 px right -> camera x = +0.04 m -> world y = -0.04
+    np.testing.assert_allclose(points[1 * 5 + 4 - 1], [3.0, 1.96, 3.0])
+    with pytest.raises(ValueError, match="mask must have shape"):
+        deproject(frame, np.ones((2, 2), dtype=bool))
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_red_filter_matches_ground_truth_with_leaves_and_branches(seed: int) -> None:
+    """The filter keeps >= 99% of visible apple pixels and <= 0.5% of everything else."""
+    scene = generate_scene(seed, n_apples=6, leaf_density=0.8, n_branches=4)
+    cfg = CameraConfig(width=320, height=240)
+    with World(scene, camera=cfg) as world:
+        centers = np.array([a.center for a in scene.apples])
+        target = centers.mean(axis=0)
+        n_apple = n_other = kept = false = 0
+        leaf_pixels = branch_pixels = 0
+        for position in ([0.3, 0.0, 0.75], [0.35, -0.3, 0.5], [0.4, 0.25, 0.9]):
+            pos = np.array(position)
+            z = (target - pos) / np.linalg.norm(target - pos)
+            x = np.cross(z, [0.0, 0.0, 1.0])
+            x /= np.linalg.norm(x)
+            pose = np.eye(4)
+            pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+            pose[:3, 3] = pos
+            frame = render(world.client, pose, cfg)
+            truth = np.isin(frame.segmentation, world.apple_body_ids)
+            mask = red_mask(frame.rgb)
+            n_apple += int(truth.sum())
+            n_other += int((~truth).sum())
+            kept += int((mask & truth).sum())
+            false += int((mask & ~truth).sum())
+            leaf_pixels += int(np.isin(frame.segmentation, world.leaf_body_ids).sum())
+            branch_pixels += int(np.isin(frame.segmentation, world.branch_body_ids).sum())
+        assert n_apple > 5000
+        assert leaf_pixels > 10000
+        assert branch_pixels > 100
+        assert kept / n_apple >= 0.99
+        assert false / n_other <= 0.005
+
+
+def test_apple_points_color_and_ground_truth_lie_on_the_apples() -> None:
+    scene = generate_scene(5, leaf_density=0.4)
+    cfg = CameraConfig(width=320, height=240)
+    with World(scene, camera=cfg) as world:
+        frame = world.render()
+        by_color = apple_points(frame)
+        by_truth = apple_points(frame, method="ground_truth", apple_body_ids=world.apple_body_ids)
+        np.testing.assert_allclose(by_color.sensor_origin_in_world, frame.world_from_camera[:3, 3])
+        assert len(by_truth.points_in_world) > 1000
+        assert abs(len(by_color.points_in_world) - len(by_truth.points_in_world)) <= max(
+            10, 0.01 * len(by_truth.points_in_world)
+        )
+        centers = np.array([a.center for a in scene.apples])
+        radii = np.array([a.radius for a in scene.apples])
+        d = np.linalg.norm(by_truth.points_in_world[:, None] - centers[None], axis=2) - radii
+        nearest = np.abs(d).min(axis=1)
+        assert np.median(nearest) < 0.3e-3
+        assert np.quantile(nearest, 0.99) < 3e-3
+        with pytest.raises(ValueError, match="apple_body_ids"):
+            apple_points(frame, method="ground_truth")
+        with pytest.raises(ValueError, match="method"):
+            apple_points(frame, method="lidar")  # type: ignore[arg-type]
