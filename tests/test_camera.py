@@ -288,3 +288,17 @@ def test_builtin_sphere_is_biased_and_the_mesh_is_not(client: int) -> None:
     mesh = add_apple(client, center, 0.045)
     frame = render(client, FORWARD_X, CameraConfig())
     assert abs(_radial_errors(frame, mesh, center, 0.045).mean()) < 0.05e-3
+
+
+def test_icosphere_is_a_closed_outward_unit_mesh() -> None:
+    vertices, faces = icosphere(4)
+    assert (len(vertices), len(faces)) == (2562, 5120)
+    np.testing.assert_allclose(np.linalg.norm(vertices, axis=1), 1.0)
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    normals = np.cross(b - a, c - a)
+    assert np.all(np.einsum("ij,ij->i", normals, a + b + c) > 0.0)  # wound outward
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(counts == 2)  # closed, manifold
+    with pytest.raises(ValueError, match="subdivisions"):
+        icosphere(9)

@@ -65,26 +65,29 @@ def icosphere(subdivisions: int) -> tuple[FloatArray, IntArray]:
         (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9),
         (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1),
     ]  # fmt: skip
-    vertices = [np.asarray(v, dtype=np.float64) / np.linalg.norm(v) for v in verts]
+    vertices = np.asarray(verts, dtype=np.float64)
+    vertices /= np.linalg.norm(vertices, axis=1, keepdims=True)
+    tri = np.asarray(faces, dtype=np.int64)
     for _ in range(subdivisions):
-        midpoint: dict[tuple[int, int], int] = {}
-
-        def mid(i: int, j: int, midpoint: dict[tuple[int, int], int] = midpoint) -> int:
-            key = (i, j) if i < j else (j, i)
-            found = midpoint.get(key)
-            if found is not None:
-                return found
-            m = vertices[i] + vertices[j]
-            vertices.append(m / np.linalg.norm(m))
-            midpoint[key] = len(vertices) - 1
-            return midpoint[key]
-
-        new_faces: list[tuple[int, int, int]] = []
-        for a, b, c in faces:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            new_faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        faces = new_faces
-    return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+        # one new vertex per unique edge, at the normalised edge midpoint
+        edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+        mid = vertices[unique[:, 0]] + vertices[unique[:, 1]]
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        n_faces = len(tri)
+        m = len(vertices) + inverse.reshape(3, n_faces)
+        ab, bc, ca = m[0], m[1], m[2]
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        tri = np.concatenate(
+            [
+                np.stack([a, ab, ca], axis=1),
+                np.stack([b, bc, ab], axis=1),
+                np.stack([c, ca, bc], axis=1),
+                np.stack([ab, bc, ca], axis=1),
+            ]
+        )
+        vertices = np.concatenate([vertices, mid])
+    return vertices, tri
 
 
 def mesh_mean_radius(vertices: FloatArray, faces: IntArray, *, samples_per_edge: int = 8) -> float:
