@@ -18,6 +18,7 @@ from applenbv.world.robot.kinematics import (
     link_frames,
     ur5e_urdf,
 )
+from applenbv.world.robot.motion import MotionResult, plan_motion
 
 __all__ = [
     "DH_ALPHA_RAD",
@@ -30,8 +31,10 @@ __all__ = [
     "CollisionChecker",
     "Contact",
     "IkResult",
+    "MotionResult",
     "UR5e",
     "link_frames",
+    "plan_motion",
     "solve_ik",
     "ur5e_urdf",
 ]

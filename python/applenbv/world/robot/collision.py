@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ from applenbv.world.robot.kinematics import (
     ALLOWED_SELF_PAIRS,
     BASE_LINK,
     N_JOINTS,
+    NEVER_SELF_PAIRS,
     FloatArray,
     Shape,
     UR5e,
@@ -115,6 +117,10 @@ class _ShapeTable:
         self.half_xy = np.array([s.half_xy_m for s in shapes], dtype=np.float64)
         self.on_ground = np.array([s.link == BASE_LINK for s in shapes])
         self.bound_radius = np.where(self.box, np.hypot(*self.half_xy.T), self.radius)
+        self.length2 = np.einsum("si,si->s", self.p1 - self.p0, self.p1 - self.p0)
+        self.length = np.sqrt(self.length2)
+        self.half = np.column_stack([self.half_xy, self.length / 2.0])
+        self.box_indices = tuple(int(i) for i in np.flatnonzero(self.box))
 
     def world_ends(self, frames: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """World end points (S, 3) ``a`` and ``b`` and rotations (S, 3, 3) of every shape."""
@@ -129,41 +135,31 @@ class _ShapeTable:
     ) -> FloatArray:
         """(S, N) distance (m, 0 inside) from each shape to each of ``centres``."""
         ab = b - a
-        length2 = np.einsum("si,si->s", ab, ab)
         rel = centres[None, :, :] - a[:, None, :]  # (S, N, 3)
-        t = np.einsum("sni,si->sn", rel, ab) / length2[:, None]
-        out = np.empty((len(a), len(centres)), dtype=np.float64)
-        seg = self.capsule | self.cylinder
+        t = np.einsum("sni,si->sn", rel, ab) / self.length2[:, None]
         tc = np.clip(t, 0.0, 1.0)
-        closest = a[:, None, :] + tc[:, :, None] * ab[:, None, :]
-        dist_seg = np.linalg.norm(centres[None, :, :] - closest, axis=2)
-        out[self.capsule] = np.maximum(dist_seg - self.radius[:, None], 0.0)[self.capsule]
+        off = rel - tc[:, :, None] * ab[:, None, :]
+        dist_seg = np.sqrt(np.einsum("sni,sni->sn", off, off))
+        out = np.maximum(dist_seg - self.radius[:, None], 0.0)  # capsules
         if np.any(self.cylinder):
-            length = np.sqrt(length2)[:, None]
-            radial = np.linalg.norm(rel - t[:, :, None] * ab[:, None, :], axis=2)
-            d_axial = np.maximum(np.maximum(-t, t - 1.0), 0.0) * length
+            radial_vec = rel - t[:, :, None] * ab[:, None, :]
+            radial = np.sqrt(np.einsum("sni,sni->sn", radial_vec, radial_vec))
+            d_axial = np.maximum(np.maximum(-t, t - 1.0), 0.0) * self.length[:, None]
             d_radial = np.maximum(radial - self.radius[:, None], 0.0)
-            out[self.cylinder] = np.hypot(d_axial, d_radial)[self.cylinder]
-        for i in np.flatnonzero(~seg):
-            half = np.array([*self.half_xy[i], math.sqrt(length2[i]) / 2.0])
+            out = np.where(self.cylinder[:, None], np.hypot(d_axial, d_radial), out)
+        for i in self.box_indices:
             local = (centres - (a[i] + b[i]) / 2.0) @ rot[i]  # rows: rot.T @ (c - centre)
-            out[i] = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
-        return out
+            outside = np.maximum(np.abs(local) - self.half[i], 0.0)
+            out[i] = np.sqrt(np.einsum("ni,ni->n", outside, outside))
+        return np.asarray(out, dtype=np.float64)
 
     def lowest_z(self, a: FloatArray, b: FloatArray, rot: FloatArray) -> FloatArray:
         """(S,) lowest world z (m) of every shape."""
         low = np.minimum(a[:, 2], b[:, 2])
-        ab = b - a
-        length = np.linalg.norm(ab, axis=1)
-        uz = ab[:, 2] / length
-        out = np.where(
-            self.capsule,
-            low - self.radius,
-            low - self.radius * np.sqrt(np.maximum(0.0, 1.0 - uz * uz)),
-        )
-        for i in np.flatnonzero(self.box):
-            half = np.array([*self.half_xy[i], length[i] / 2.0])
-            out[i] = (a[i, 2] + b[i, 2]) / 2.0 - np.abs(rot[i, 2]) @ half
+        uz = (b[:, 2] - a[:, 2]) / self.length
+        cyl = low - self.radius * np.sqrt(np.maximum(0.0, 1.0 - uz * uz))
+        box = (a[:, 2] + b[:, 2]) / 2.0 - np.einsum("si,si->s", np.abs(rot[:, 2, :]), self.half)
+        out = np.where(self.capsule, low - self.radius, np.where(self.box, box, cyl))
         return np.asarray(out, dtype=np.float64)
 
 
@@ -227,13 +223,14 @@ class CollisionChecker:
             tuple(
                 (a, b)
                 for a, b in itertools.combinations(links_with_shapes, 2)
-                if frozenset((a, b)) not in ALLOWED_SELF_PAIRS
+                if frozenset((a, b)) not in ALLOWED_SELF_PAIRS | NEVER_SELF_PAIRS
             )
             if self_collision
             else ()
         )
         self._table = _ShapeTable(robot.shapes, robot.link_names)
         self.n_checks = 0
+        self._holding = False
 
     @property
     def spheres(self) -> list[tuple[FloatArray, float]]:
@@ -261,13 +258,13 @@ class CollisionChecker:
         if len(self.sphere_radii):
             # Broad phase: each shape's bounding ball against each sphere.
             mid = (a + b) / 2.0
-            reach = np.linalg.norm(b - a, axis=1) / 2.0 + table.bound_radius
+            reach = table.length / 2.0 + table.bound_radius
             diff = self.sphere_centers[None, :, :] - mid[:, None, :]
             near = (
                 np.einsum("sni,sni->sn", diff, diff)
                 <= (reach[:, None] + self.sphere_radii[None, :]) ** 2
             )
-            cols = np.flatnonzero(np.any(near, axis=0))
+            cols = np.flatnonzero(near.any(axis=0))
             if len(cols):
                 centres, radii = self.sphere_centers[cols], self.sphere_radii[cols]
                 gaps = table.sphere_gaps(a, b, rot, centres) - radii[None, :]
@@ -314,11 +311,32 @@ class CollisionChecker:
         contact = self._analytic_contact(qa)
         if contact is not None or not (self.self_pairs or self.obstacle_body_ids):
             return contact
+        if self._holding:
+            self.robot.set_joints(qa)
+            return self._pybullet_contact()
         saved = self.robot.joints()
         try:
             self.robot.set_joints(qa)
             return self._pybullet_contact()
         finally:
+            self.robot.set_joints(saved)
+
+    @contextmanager
+    def holding_joints(self) -> Iterator[None]:
+        """Restore the robot's joint state once on exit instead of after every query.
+
+        For planners that make thousands of queries; nothing may read the robot's joint state
+        (e.g. render) inside the block.
+        """
+        if self._holding:
+            yield
+            return
+        saved = self.robot.joints()
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
             self.robot.set_joints(saved)
 
     def in_collision(self, q: ArrayLike) -> bool:

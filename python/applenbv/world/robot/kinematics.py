@@ -179,15 +179,29 @@ ALLOWED_SELF_PAIRS: frozenset[frozenset[str]] = frozenset(
 the joints by design) and wrist 1/wrist 3, which the real wrist geometry keeps apart (MoveIt's UR
 configuration disables the same pair)."""
 
+NEVER_SELF_PAIRS: frozenset[frozenset[str]] = frozenset(
+    frozenset(p)
+    for p in (
+        # The upper-arm shapes stay above z = d1 - 0.06 > 0.10 (base top) near the base axis and
+        # its tube sweeps a disc 0.138 m from the axis, beyond 0.075 + 0.05.
+        (BASE_LINK, "upper_arm_link"),
+        # Along the (parallel) axes of joints 2-4 the forearm tube spans [-0.031, 0.045] m and
+        # the wrist 2 capsule [0.088, 0.178] m.
+        ("forearm_link", "wrist_2_link"),
+        # The camera box sits >= d6 along the flange axis and the wrist 2 capsule within 0.045 m
+        # of the wrist 2 axis, which is perpendicular to it; wrist 1 is d5 - 0.045 = 0.055 m
+        # (> 0.045 m radius) off to the side of the box along the wrist 2 axis.
+        ("wrist_2_link", CAMERA_LINK),
+        ("wrist_1_link", CAMERA_LINK),
+    )
+)
+"""Link pairs that cannot touch whatever the joints (argued geometrically per pair); skipped to
+save PyBullet queries."""
+
 
 # --------------------------------------------------------------------------------------------
 # DH forward kinematics
 # --------------------------------------------------------------------------------------------
-
-
-def _rot_z(theta: float) -> FloatArray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
 
 
 def dh_fixed(i: int) -> FloatArray:
@@ -227,12 +241,16 @@ def link_frames(q: ArrayLike, world_from_base: FloatArray | None = None) -> Floa
         joint ``i``'s axis through its origin); ``[6]`` is the flange ``tool0`` (DH ``F6``).
     """
     qa = check_joints(q)
+    cos, sin = np.cos(qa), np.sin(qa)
     frames = np.empty((N_JOINTS + 1, 4, 4), dtype=np.float64)
     t = np.eye(4) if world_from_base is None else world_from_base
     for i in range(N_JOINTS):
-        t = t @ _rot_z(float(qa[i]))
-        frames[i] = t
-        t = t @ _DH_FIXED[i]
+        # t @ Rz(q_i): only the first two columns change.
+        f = frames[i]
+        f[:, 2:] = t[:, 2:]
+        f[:, 0] = cos[i] * t[:, 0] + sin[i] * t[:, 1]
+        f[:, 1] = cos[i] * t[:, 1] - sin[i] * t[:, 0]
+        t = f @ _DH_FIXED[i]
     frames[N_JOINTS] = t
     return frames
 
@@ -577,8 +595,12 @@ class UR5e:
     def set_joints(self, q: ArrayLike) -> None:
         """Teleport the joints to ``q`` (rad, shape (6,)) in the PyBullet client."""
         qa = check_joints(q)
-        for idx, value in zip(self.joint_indices, qa, strict=True):
-            p.resetJointState(self.body_id, idx, float(value), physicsClientId=self.client)
+        p.resetJointStatesMultiDof(
+            self.body_id,
+            self.joint_indices,
+            [[float(v)] for v in qa],
+            physicsClientId=self.client,
+        )
 
     def joints(self) -> FloatArray:
         """(6,) current joint angles (rad) in the PyBullet client."""

@@ -1,0 +1,282 @@
+"""Collision-free joint-space motion: a checked straight line, else OMPL RRTConnect + shortcuts.
+
+1. The straight joint path ``q_from -> q_to`` is checked at steps of at most ``max_step_rad``
+   on every joint. If it is free, it is the answer (``planner="straight"``).
+2. Otherwise OMPL's RRTConnect (the ``ompl`` package from PyPI, the planner library MoveIt uses)
+   plans in the 6-D joint box given by the joint limits, with OMPL's motion checks at the same
+   resolution, seeded for determinism. OMPL's ``PathSimplifier`` (reduce vertices, shortcuts)
+   shortens the path.
+3. Every returned path is interpolated to at most ``max_step_rad`` per joint between rows and
+   re-checked at a quarter of that step; a path that fails the re-check is not returned (the
+   planner retries with the next seed while time is left).
+
+Failures are :class:`MotionResult` values with ``success=False`` and a reason, never exceptions.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from applenbv.world.robot.collision import CollisionChecker
+from applenbv.world.robot.kinematics import N_JOINTS, FloatArray, UR5e, check_joints
+
+Planner = Literal["straight", "rrtconnect", "none"]
+
+_SIMPLIFY_VERTICES = 20
+"""Vertices the RRTConnect path is resampled to before OMPL shortcuts it."""
+_RRT_RANGE_RAD = 1.0
+"""RRTConnect's longest tree edge (Euclidean joint metric, rad); OMPL's default (a fifth of the
+joint box diagonal, ~5.8 rad) makes long detours that shortcutting cannot fully undo."""
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """Outcome of :func:`plan_motion`.
+
+    Attributes
+    ----------
+    success : bool
+        A collision-free path was found.
+    path : ndarray, shape (K, 6)
+        Joint waypoints (rad) from ``q_from`` to ``q_to``, at most ``max_step_rad`` apart on every
+        joint; empty (0, 6) on failure.
+    reason : str
+        ``"ok"`` or why it failed (start/goal in collision with the contact, no path in time).
+    planner : {"straight", "rrtconnect", "none"}
+        Which stage produced the path (``"none"`` when failing before planning).
+    n_checks : int
+        Collision checks made by this call.
+    motion_ms : float
+        Wall time of the call (ms).
+    """
+
+    success: bool
+    path: FloatArray
+    reason: str
+    planner: Planner
+    n_checks: int
+    motion_ms: float
+
+    @property
+    def path_length_rad(self) -> float:
+        """Sum of the Euclidean joint-space lengths of the path segments (rad)."""
+        if len(self.path) < 2:
+            return 0.0
+        return float(np.sum(np.linalg.norm(np.diff(self.path, axis=0), axis=1)))
+
+
+def interpolate(path: FloatArray, max_step_rad: float) -> FloatArray:
+    """Waypoints ``path`` (K, 6) densified so no joint moves more than ``max_step_rad`` per row."""
+    rows = [path[:1]]
+    for a, b in itertools.pairwise(path):
+        n = max(1, math.ceil(float(np.max(np.abs(b - a))) / max_step_rad - 1e-12))
+        t = np.arange(1, n + 1, dtype=np.float64)[:, None] / n
+        rows.append(a + t * (b - a))
+    return np.concatenate(rows, axis=0)
+
+
+def first_colliding(checker: CollisionChecker, path: FloatArray, max_step_rad: float) -> int | None:
+    """Index of the first colliding row of ``interpolate(path, max_step_rad)``, or None."""
+    dense = interpolate(path, max_step_rad)
+    for i, q in enumerate(dense):
+        if checker.in_collision(q):
+            return i
+    return None
+
+
+def _validate(
+    robot: UR5e,
+    checker: CollisionChecker,
+    q_from: ArrayLike,
+    q_to: ArrayLike,
+    steps: tuple[float, float],
+) -> tuple[FloatArray, FloatArray]:
+    if not isinstance(robot, UR5e):
+        raise TypeError(f"robot must be a UR5e, got {type(robot).__name__}")
+    if not isinstance(checker, CollisionChecker):
+        raise TypeError(f"checker must be a CollisionChecker, got {type(checker).__name__}")
+    a = check_joints(q_from, "q_from")
+    b = check_joints(q_to, "q_to")
+    for name, value in zip(("max_step_rad", "timeout_s"), steps, strict=True):
+        if not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return a, b
+
+
+def plan_motion(
+    robot: UR5e,
+    checker: CollisionChecker,
+    q_from: ArrayLike,
+    q_to: ArrayLike,
+    *,
+    seed: int = 0,
+    max_step_rad: float = math.radians(1.0),
+    timeout_s: float = 5.0,
+    simplify: bool = True,
+) -> MotionResult:
+    """A collision-free joint path from ``q_from`` to ``q_to``.
+
+    Parameters
+    ----------
+    robot : UR5e
+        The robot; joint limits bound the planning space.
+    checker : CollisionChecker
+        Decides which configurations are free.
+    q_from, q_to : array_like, shape (6,)
+        Start and goal joints (rad), within the joint limits.
+    seed : int, keyword-only
+        Seed of OMPL's random sampling (same seed, same path).
+    max_step_rad : float
+        Largest joint change (rad) between collision checks and between output rows; default 1°.
+    timeout_s : float
+        Planning time budget (s) for RRTConnect; default 5.
+    simplify : bool
+        Shortcut the RRTConnect path with OMPL's PathSimplifier (default True).
+
+    Returns
+    -------
+    MotionResult
+        Never raises for infeasible problems; see :class:`MotionResult`.
+
+    Raises
+    ------
+    ValueError, TypeError
+        Malformed arguments (wrong shapes, non-finite values, wrong types).
+    """
+    t0 = time.perf_counter()
+    a, b = _validate(robot, checker, q_from, q_to, (max_step_rad, timeout_s))
+    checks0 = checker.n_checks
+
+    def fail(reason: str, planner: Planner = "none") -> MotionResult:
+        empty = np.empty((0, N_JOINTS), dtype=np.float64)
+        return MotionResult(False, empty, reason, planner, checker.n_checks - checks0, _ms(t0))
+
+    def done(path: FloatArray, planner: Planner) -> MotionResult:
+        return MotionResult(True, path, "ok", planner, checker.n_checks - checks0, _ms(t0))
+
+    limits = robot.joint_limits_rad
+    for name, q in (("q_from", a), ("q_to", b)):
+        if np.any(q < limits[:, 0]) or np.any(q > limits[:, 1]):
+            return fail(f"{name} outside the joint limits: {np.round(q, 4).tolist()}")
+    for name, q in (("start", a), ("goal", b)):
+        contact = checker.first_contact(q)
+        if contact is not None:
+            return fail(f"{name} in collision: {contact.describe()}")
+    straight = np.stack([a, b])
+    verify_step = max_step_rad / 4.0
+    with checker.holding_joints():
+        if (
+            first_colliding(checker, straight, max_step_rad) is None
+            and first_colliding(checker, straight, verify_step) is None
+        ):
+            return done(interpolate(straight, max_step_rad), "straight")
+        return _plan(
+            robot, checker, (a, b), seed, (max_step_rad, t0 + timeout_s), simplify, fail, done
+        )
+
+
+def _plan(
+    robot: UR5e,
+    checker: CollisionChecker,
+    ends: tuple[FloatArray, FloatArray],
+    seed: int,
+    step_deadline: tuple[float, float],
+    simplify: bool,
+    fail: Callable[[str, Planner], MotionResult],
+    done: Callable[[FloatArray, Planner], MotionResult],
+) -> MotionResult:
+    """RRTConnect attempts with seeds ``seed, seed + 1, ...`` until one verifies or time is up."""
+    (a, b), (max_step_rad, deadline) = ends, step_deadline
+    verify_step = max_step_rad / 4.0
+    attempt = 0
+    while time.perf_counter() < deadline:
+        path = _rrtconnect(robot, checker, a, b, seed + attempt, max_step_rad, deadline, simplify)
+        attempt += 1
+        if path is None:
+            break
+        if first_colliding(checker, path, verify_step) is None:
+            return done(interpolate(path, max_step_rad), "rrtconnect")
+    return fail(
+        f"no collision-free path found in time (RRTConnect, {attempt} attempt(s))", "rrtconnect"
+    )
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _rrtconnect(
+    robot: UR5e,
+    checker: CollisionChecker,
+    q_from: FloatArray,
+    q_to: FloatArray,
+    seed: int,
+    max_step_rad: float,
+    deadline: float,
+    simplify: bool,
+) -> FloatArray | None:
+    """One seeded RRTConnect run (+ simplification); None when it finds no exact path."""
+    import ompl.base as ob
+    import ompl.geometric as og
+    import ompl.util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    # OMPL seeds every RNG it creates from one generator; re-seeding it before building the
+    # planner makes this run reproducible. OMPL ignores seed 0, hence the offset.
+    ou.RNG.setSeed(int(seed) % (2**31 - 2) + 1)
+    limits = robot.joint_limits_rad
+    space = ob.RealVectorStateSpace(N_JOINTS)
+    bounds = ob.RealVectorBounds(N_JOINTS)
+    for j in range(N_JOINTS):
+        bounds.setLow(j, float(limits[j, 0]))
+        bounds.setHigh(j, float(limits[j, 1]))
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    setup.setStateValidityChecker(_validity(checker))
+    si = setup.getSpaceInformation()
+    # OMPL's resolution is a fraction of the space's extent, measured in the Euclidean joint
+    # metric; an L2 step <= max_step_rad bounds every joint's step by max_step_rad.
+    si.setStateValidityCheckingResolution(max_step_rad / space.getMaximumExtent())
+    setup.setStartAndGoalStates(_state(space, q_from), _state(space, q_to))
+    planner = og.RRTConnect(si)
+    planner.setRange(_RRT_RANGE_RAD)
+    setup.setPlanner(planner)
+    remaining = deadline - time.perf_counter()
+    if remaining <= 0 or not bool(setup.solve(remaining)) or not setup.haveExactSolutionPath():
+        return None
+    geo = setup.getSolutionPath()
+    if simplify:
+        # Shortcutting needs intermediate vertices to work with; RRTConnect's long edges give few.
+        geo.interpolate(max(geo.getStateCount(), _SIMPLIFY_VERTICES))
+        # simplifyMax does a fixed amount of work (unlike the timed simplifySolution): same
+        # seed, same path.
+        og.PathSimplifier(si).simplifyMax(geo)
+    path = np.array(
+        [[geo.getState(i)[j] for j in range(N_JOINTS)] for i in range(geo.getStateCount())],
+        dtype=np.float64,
+    )
+    path[0], path[-1] = q_from, q_to
+    return path
+
+
+def _state(space: Any, q: FloatArray) -> Any:
+    state = space.allocState()
+    for j in range(N_JOINTS):
+        state[j] = float(q[j])
+    return state
+
+
+def _validity(checker: CollisionChecker) -> Callable[[Any], bool]:
+    def valid(state: Any) -> bool:
+        q = np.array([state[j] for j in range(N_JOINTS)], dtype=np.float64)
+        return not checker.in_collision(q)
+
+    return valid
