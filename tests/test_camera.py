@@ -237,12 +237,12 @@ def test_noise_and_dropout_are_seeded(client: int) -> None:
 def test_apple_mesh_has_unit_mean_radius() -> None:
     """The outward scaling removes the inscribed polyhedron's inward bias."""
     vertices, faces = unit_apple_mesh()
-    assert mesh_mean_radius(vertices, faces, samples_per_edge=16) == pytest.approx(1.0, abs=1e-6)
+    assert mesh_mean_radius(vertices, faces, samples_per_edge=24) == pytest.approx(1.0, abs=1e-6)
     raw_vertices, raw_faces = icosphere(5)
     assert mesh_mean_radius(raw_vertices, raw_faces) < 1.0 - 1e-4  # the bias it corrects
     radii = np.linalg.norm(vertices, axis=1)
     assert radii.min() == pytest.approx(radii.max())  # vertices on a sphere, just outside 1
-    assert 1.0 < radii.min() < 1.0005
+    assert 1.0 < radii.min() < 1.001
 
 
 def _radial_errors(frame: Frame, body: int, center: np.ndarray, radius: float) -> np.ndarray:

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import colorsys
+
 import numpy as np
 import pytest
 
 from applenbv.world import World, apple_points, deproject, generate_scene, red_mask
 from applenbv.world.camera import CameraConfig, Frame, Intrinsics, render
+from applenbv.world.perception import HUE_TOLERANCE_DEG, MIN_SATURATION, MIN_VALUE
 
 
 def _pixels(colors: list[tuple[int, int, int]]) -> np.ndarray:
@@ -36,6 +39,24 @@ def test_red_filter_thresholds_and_hue_wrap() -> None:
     mask = red_mask(_pixels(accepted + rejected))[0]
     assert mask[: len(accepted)].all()
     assert not mask[len(accepted) :].any()
+
+
+def test_red_filter_equals_the_hsv_definition_on_random_pixels() -> None:
+    """The integer implementation is the documented HSV rule (colorsys as the reference)."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, size=(60, 60, 3), dtype=np.uint8)
+    img[:30, :, 1:] //= 6  # many reddish pixels near the thresholds
+    mask = red_mask(img)
+    for pixel, got in zip(img.reshape(-1, 3), mask.reshape(-1), strict=True):
+        h, s, v = colorsys.rgb_to_hsv(*(pixel / 255.0))
+        hue_deg = h * 360.0
+        want = (
+            min(hue_deg, 360.0 - hue_deg) <= HUE_TOLERANCE_DEG + 1e-9
+            and s >= MIN_SATURATION - 1e-12
+            and v >= MIN_VALUE - 1e-12
+        )
+        assert got == want, pixel
+    assert 500 < mask.sum() < mask.size // 2
 
 
 def test_red_filter_rejects_bad_input() -> None:

@@ -6,11 +6,14 @@ file, written once per process to a temporary directory.
 Why an icosphere
 ----------------
 PyBullet's built-in ``GEOM_SPHERE`` is tessellated coarsely, which biases the rendered radius of a
-4.5 cm apple by about -2 mm. An icosphere of 5 subdivisions (20 480 faces) is visually a sphere; its
-flat faces still lie *inside* the circumscribing sphere, so its vertices are pushed outward by the
-factor that makes the mesh's area-weighted mean radius equal to 1 (see
-:func:`mesh_mean_radius`). The resulting mesh deviates from the unit sphere by less than ±3e-5 of
-the radius everywhere.
+4.5 cm apple by about -2 mm. An icosphere of 4 subdivisions (5 120 faces) is visually a sphere; its
+flat faces lie *inside* the circumscribing sphere (area-weighted mean radius 0.99928), so its
+vertices are pushed outward by the factor that makes the mesh's area-weighted mean radius equal to 1
+(see :func:`mesh_mean_radius`). The mesh then deviates from the true sphere by between -0.041% (face
+centres) and +0.072% (vertices) of the radius: -21/+36 um at r = 5 cm. Measured on 640x480 renders
+of apples of radius 3-5 cm at 0.2-0.8 m: mean radial bias of the deprojected pixels within +-0.002
+mm, median absolute radial error <= 0.007 mm. Level 5 (20 480 faces) is 4x more triangles for ~1.5x
+slower renders and no accuracy that matters.
 """
 
 from __future__ import annotations
@@ -33,8 +36,8 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Icosphere subdivision level used for apples (20 · 4^5 = 20 480 faces).
-APPLE_SUBDIVISIONS = 5
+#: Icosphere subdivision level used for apples (20 * 4^4 = 5 120 faces).
+APPLE_SUBDIVISIONS = 4
 
 
 def icosphere(subdivisions: int) -> tuple[FloatArray, IntArray]:
@@ -144,7 +147,7 @@ def unit_apple_mesh() -> tuple[FloatArray, IntArray]:
         radius to place it.
     """
     vertices, faces = icosphere(APPLE_SUBDIVISIONS)
-    scale = 1.0 / mesh_mean_radius(vertices, faces)
+    scale = 1.0 / mesh_mean_radius(vertices, faces, samples_per_edge=16)
     out = vertices * scale
     out.setflags(write=False)
     faces.setflags(write=False)

@@ -86,21 +86,22 @@ def red_mask(rgb: NDArray[np.uint8]) -> NDArray[np.bool_]:
     img = np.asarray(rgb)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"rgb must be an (H, W, 3) uint8 array, got {img.shape} {img.dtype}")
-    c = img.astype(np.float64) / 255.0
-    r, g, b = c[..., 0], c[..., 1], c[..., 2]
-    vmax = np.max(c, axis=2)
-    vmin = np.min(c, axis=2)
-    chroma = vmax - vmin
-    saturation = np.divide(chroma, vmax, out=np.zeros_like(vmax), where=vmax > 0.0)
-    # Hue only matters where red is the largest channel (otherwise the hue is >= 60° from red):
-    # there hue = 60° · (g - b) / chroma, in (-60°, 60°), wrapping negative values around 360°.
-    hue_deg = np.divide(60.0 * (g - b), chroma, out=np.full_like(vmax, 180.0), where=chroma > 0.0)
-    red_is_max = (r >= g) & (r >= b)
+    # Exact integer form of the HSV thresholds. Where red is the largest channel, value = r/255,
+    # chroma = r - min(g, b), saturation = chroma / r and hue = 60 deg * (g - b) / chroma, so
+    #   |hue| <= 15 deg   <=>  4 |g - b| <= chroma
+    #   saturation >= 0.5 <=>  2 chroma >= r
+    #   value >= 0.2      <=>  r >= 51
+    # (a pixel where red is not the largest channel has a hue at least 60 deg from red).
+    r = img[..., 0].astype(np.int16)
+    g = img[..., 1].astype(np.int16)
+    b = img[..., 2].astype(np.int16)
+    chroma = r - np.minimum(g, b)
     mask: NDArray[np.bool_] = (
-        red_is_max
-        & (np.abs(hue_deg) <= HUE_TOLERANCE_DEG)
-        & (saturation >= MIN_SATURATION)
-        & (vmax >= MIN_VALUE)
+        (r >= g)
+        & (r >= b)
+        & (60 * np.abs(g - b) <= HUE_TOLERANCE_DEG * chroma)
+        & (chroma >= MIN_SATURATION * r)
+        & (r >= MIN_VALUE * 255.0)
     )
     return mask
 
