@@ -108,3 +108,23 @@ def test_bad_arguments_are_rejected(kwargs: dict[str, object], match: str) -> No
 def test_impossible_packing_is_reported() -> None:
     with pytest.raises(ValueError, match="could not place 30 apples"):
         generate_scene(0, n_apples=30, radius_range_m=(0.08, 0.08))
+
+
+def test_standoff_views_of_generated_apples_are_kinematically_reachable() -> None:
+    """A camera 0.25 m from each apple, on the line to the shoulder, looking at it: IK solves."""
+    from applenbv.world import CameraConfig, World, solve_ik
+
+    for seed in range(4):
+        scene = generate_scene(seed, n_apples=6)
+        with World(scene, camera=CameraConfig(width=32, height=24)) as world:
+            for apple in scene.apples:
+                c = np.array(apple.center)
+                position = c + STANDOFF_M * (SHOULDER - c) / np.linalg.norm(SHOULDER - c)
+                z = (c - position) / np.linalg.norm(c - position)
+                x = np.cross(z, [0.0, 0.0, 1.0])
+                x /= np.linalg.norm(x)
+                target = np.eye(4)
+                target[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+                target[:3, 3] = position
+                result = solve_ik(world.robot, target, q_start=world.robot.home_joints, seed=seed)
+                assert result.success, (seed, apple, result.reason)

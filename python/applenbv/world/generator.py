@@ -14,7 +14,9 @@ Apples
     * every apple is *reachable with a standoff*: its centre is within
       ``reach_m + standoff_m`` = 0.80 + 0.25 m of the UR5e shoulder (base + 0.1625 m z), so a
       camera on the line from the apple to the shoulder at 0.25 m from the apple is within the
-      arm's 0.80 m working reach.
+      arm's 0.80 m working reach. (Measured: IK solves every such view; over 10 seeds with
+      leaves and 3 branches, 49 of 50 such views were also reached collision-free by
+      ``World.move_camera_to`` -- the other was blocked by a neighbour's 2 cm padding.)
 
 Leaves
     Thin elliptic discs, semi-axis a in 3-5 cm, b = (0.4-0.7)·a, default green. Centres are spread

@@ -174,6 +174,13 @@ class World:
         try:
             if gui:
                 p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.client)
+                p.resetDebugVisualizerCamera(
+                    cameraDistance=1.8,
+                    cameraYaw=50.0,
+                    cameraPitch=-25.0,
+                    cameraTargetPosition=[0.5, 0.0, 0.45],
+                    physicsClientId=self.client,
+                )
             self.ground_body_id = self._add_ground()
             self.apple_body_ids: tuple[int, ...] = tuple(
                 self._add_apple(a.center, a.radius) for a in scene.apples
