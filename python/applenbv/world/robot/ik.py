@@ -33,6 +33,9 @@ from applenbv.world.robot.kinematics import (
     rotation_error,
 )
 
+_STALL_ITERATIONS = 40
+_STALL_ERROR = 1e-2
+
 REACH_M = abs(DH_A_M[1]) + abs(DH_A_M[2]) + DH_D_M[3] + DH_D_M[4] + DH_D_M[5]
 """Upper bound (m) on the flange's distance from the shoulder joint (all links stretched)."""
 
@@ -155,18 +158,22 @@ def dls_polish(
 ) -> FloatArray:
     """Damped-least-squares Newton iterations on the analytic camera pose (numpy).
 
-    Stops when the step is below 1e-10 rad or after ``max_iterations``. Joint limits are not
+    Stops when the pose error is below 1e-12, the step below 1e-10 rad, after
+    ``max_iterations``, or when the error is still above 1 cm / 0.6 degrees after 40 iterations
+    (a stalled attempt: a restart is cheaper). Joint limits are not
     enforced here (:func:`wrap_nearest` does that afterwards).
     """
     q = q0.copy()
     target_pos = world_from_camera_target[:3, 3]
     target_rot = world_from_camera_target[:3, :3]
     lam2 = damping**2
-    for _ in range(max_iterations):
+    for it in range(max_iterations):
         frames = robot.link_frames(q)
         cam = frames[N_JOINTS] @ robot.tool0_from_camera
         err = np.concatenate([target_pos - cam[:3, 3], rotation_error(target_rot, cam[:3, :3])])
         err_norm = float(np.linalg.norm(err))
+        if err_norm < 1e-12 or (it >= _STALL_ITERATIONS and err_norm > _STALL_ERROR):
+            break
         jac = geometric_jacobian(frames, cam[:3, 3])
         # Damping fades near the solution so the last steps are plain Gauss-Newton.
         lam = lam2 * min(1.0, err_norm * 10.0)
@@ -203,7 +210,7 @@ def solve_ik(
     checker: CollisionChecker | None = None,
     seed: int = 0,
     max_restarts: int = 30,
-    max_solutions: int = 4,
+    max_solutions: int = 2,
     position_tol_m: float = 1e-3,
     angle_tol_rad: float = math.radians(0.5),
 ) -> IkResult:
@@ -224,7 +231,8 @@ def solve_ik(
     max_restarts : int
         Random restarts after the attempt from ``q_start`` (default 30).
     max_solutions : int
-        Stop once this many collision-free solutions are found (default 4).
+        Stop once this many collision-free solutions are found (default 2; the attempt from
+        ``q_start`` usually gives the nearest one, more only cost time).
     position_tol_m, angle_tol_rad : float
         Acceptance tolerances (default 1 mm, 0.5 degrees).
 

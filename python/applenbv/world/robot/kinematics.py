@@ -204,6 +204,11 @@ save PyBullet queries."""
 # --------------------------------------------------------------------------------------------
 
 
+def _rot_z(theta: float) -> FloatArray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+
+
 def dh_fixed(i: int) -> FloatArray:
     """The fixed part ``Tz(d_i) Tx(a_i) Rx(alpha_i)`` of DH row ``i`` (0-based) as 4x4."""
     d, a, al = DH_D_M[i], DH_A_M[i], DH_ALPHA_RAD[i]
@@ -241,16 +246,12 @@ def link_frames(q: ArrayLike, world_from_base: FloatArray | None = None) -> Floa
         joint ``i``'s axis through its origin); ``[6]`` is the flange ``tool0`` (DH ``F6``).
     """
     qa = check_joints(q)
-    cos, sin = np.cos(qa), np.sin(qa)
     frames = np.empty((N_JOINTS + 1, 4, 4), dtype=np.float64)
     t = np.eye(4) if world_from_base is None else world_from_base
     for i in range(N_JOINTS):
-        # t @ Rz(q_i): only the first two columns change.
-        f = frames[i]
-        f[:, 2:] = t[:, 2:]
-        f[:, 0] = cos[i] * t[:, 0] + sin[i] * t[:, 1]
-        f[:, 1] = cos[i] * t[:, 1] - sin[i] * t[:, 0]
-        t = f @ _DH_FIXED[i]
+        t = t @ _rot_z(float(qa[i]))
+        frames[i] = t
+        t = t @ _DH_FIXED[i]
     frames[N_JOINTS] = t
     return frames
 
@@ -268,12 +269,13 @@ def geometric_jacobian(frames: FloatArray, point_in_world: FloatArray) -> FloatA
     Rows 0-2: linear velocity of ``point_in_world``; rows 3-5: angular velocity (world frame).
     ``frames`` is the output of :func:`link_frames`.
     """
+    axes = frames[:N_JOINTS, :3, 2]
+    lever = point_in_world - frames[:N_JOINTS, :3, 3]
     jac = np.empty((6, N_JOINTS), dtype=np.float64)
-    for i in range(N_JOINTS):
-        axis = frames[i, :3, 2]
-        origin = frames[i, :3, 3]
-        jac[:3, i] = np.cross(axis, point_in_world - origin)
-        jac[3:, i] = axis
+    jac[0] = axes[:, 1] * lever[:, 2] - axes[:, 2] * lever[:, 1]
+    jac[1] = axes[:, 2] * lever[:, 0] - axes[:, 0] * lever[:, 2]
+    jac[2] = axes[:, 0] * lever[:, 1] - axes[:, 1] * lever[:, 0]
+    jac[3:] = axes.T
     return jac
 
 
