@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -73,6 +74,16 @@ def test_malformed_scene_file_names_the_file(
     assert "bad.toml" in _one_error_line(capsys)
 
 
+def test_gui_without_a_display_is_a_usage_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--gui on a headless machine: one line, exit status 2."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["run", "--gui"]) == EXIT_USAGE
+    assert "--gui needs a display" in _one_error_line(capsys)
+
+
 def test_parser_lists_the_run_options() -> None:
     """``run`` has every flag of issue 5 with the documented defaults."""
     args = build_parser().parse_args(["run"])
@@ -98,3 +109,33 @@ def test_console_entry_point_runs_as_module() -> None:
     assert proc.returncode == EXIT_USAGE
     assert len(proc.stderr.strip().splitlines()) == 1
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_run_writes_every_file_and_prints_the_tables(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``applenbv run`` on a small generated scene: a row per view, the per-apple table, the
+    summary and the definitions are printed; result.json, points.ply, the map, the scene and
+    the PNGs are written."""
+    out = tmp_path / "run"
+    argv = ["run", "--scene", "generated:2", "--planner", "random", "--views", "2"]
+    argv += ["--image-size", "160x120", "--no-control", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    rows = [
+        line for line in text.splitlines() if line.split()[:2] in (["0", "start"], ["1", "move"])
+    ]
+    assert len(rows) == 2
+    assert "per true apple:" in text
+    assert "summary:" in text
+    assert "surface_coverage:" in text
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["planner"] == "random"
+    assert doc["scene"] == "generated-2"
+    assert doc["config"]["camera"]["width"] == 160
+    assert (
+        doc["n_moves"] + sum(1 for v in doc["views"] if not v["reached"]) == len(doc["views"]) - 1
+    )
+    for name in ("points.ply", "map.bin", "scene.toml", "scene.png", "views/view_000.png"):
+        assert (out / name).stat().st_size > 0, name

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import math
+import os
 import shlex
 import sys
 from collections.abc import Callable, Sequence
@@ -149,7 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         Exit status.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(arguments)
+    args.argv = arguments
     if args.command is None:
         parser.print_help()
         return 0
@@ -273,6 +276,8 @@ def cmd_run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
     from applenbv.results import write_outputs
 
     out_stream = stream or sys.stdout
+    if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError("--gui needs a display (DISPLAY/WAYLAND_DISPLAY is not set)")
     scene = _load_scene(args)
     out = _out_dir(args)
     control = _control(args, scene, out_stream)
@@ -299,7 +304,7 @@ def cmd_run(args: argparse.Namespace, stream: TextIO | None = None) -> int:
         out,
         result,
         metrics,
-        command=shlex.join(["applenbv", *sys.argv[1:]]),
+        command=shlex.join(["applenbv", *args.argv]),
         images=not args.no_images,
     )
     print_report(result, metrics, out_stream)
