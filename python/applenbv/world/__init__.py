@@ -10,8 +10,14 @@ Modules: :mod:`~applenbv.world.scene` (scene dataclasses and the TOML format),
 from applenbv.world.camera import CameraConfig, Frame, Intrinsics, render
 from applenbv.world.generator import generate_scene
 from applenbv.world.perception import Scan, apple_points, deproject, red_mask
-from applenbv.world.robot import CollisionChecker, IkResult, UR5e, solve_ik
-from applenbv.world.robot.motion import MotionResult, plan_motion
+from applenbv.world.robot import (
+    CollisionChecker,
+    IkResult,
+    MotionResult,
+    UR5e,
+    plan_motion,
+    solve_ik,
+)
 from applenbv.world.scene import (
     Apple,
     Branch,

@@ -34,8 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from applenbv.world.camera import CameraConfig, Frame, render
 from applenbv.world.meshes import apple_mesh_obj_path, ellipse_disc
 from applenbv.world.perception import Scan, apple_points
-from applenbv.world.robot import CollisionChecker, UR5e, solve_ik
-from applenbv.world.robot.motion import plan_motion
+from applenbv.world.robot import CollisionChecker, UR5e, plan_motion, solve_ik
 from applenbv.world.scene import APPLE_COLOR, Branch, Leaf, Scene
 
 __all__ = ["APPLE_PADDING_M", "MoveResult", "World"]
