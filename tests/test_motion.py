@@ -1,0 +1,216 @@
+"""Collision checking and motion planning: exact primitives, blocked paths, failure reasons."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from applenbv.world.robot import CollisionChecker, UR5e, plan_motion
+from applenbv.world.robot.motion import first_colliding
+
+FINE_STEP_RAD = math.radians(0.25)
+
+
+@pytest.fixture
+def client() -> Iterator[int]:
+    cid = p.connect(p.DIRECT)
+    yield cid
+    p.disconnect(cid)
+
+
+def _pan_move(robot: UR5e) -> tuple[np.ndarray, np.ndarray]:
+    """Home and home with the shoulder pan turned by -1 rad (camera sweeps sideways)."""
+    q_a = robot.home_joints
+    q_b = q_a.copy()
+    q_b[0] -= 1.0
+    return q_a, q_b
+
+
+def _assert_valid_path(
+    checker: CollisionChecker, path: np.ndarray, q_from: np.ndarray, q_to: np.ndarray
+) -> None:
+    assert path.ndim == 2
+    assert path.shape[1] == 6
+    np.testing.assert_allclose(path[0], q_from, atol=1e-12)
+    np.testing.assert_allclose(path[-1], q_to, atol=1e-12)
+    assert np.max(np.abs(np.diff(path, axis=0))) <= math.radians(1.0) + 1e-12
+    assert first_colliding(checker, path, FINE_STEP_RAD) is None
+
+
+def test_checker_agrees_with_pybullet_on_spheres_and_ground(client: int) -> None:
+    """The analytic sphere/ground checks give the same verdict as PyBullet's own contact query
+    on the URDF's collision shapes (spheres and a plane in a second client), 300 configs."""
+    robot = UR5e(client)
+    rng = np.random.default_rng(0)
+    apples = [(rng.uniform((-0.8, -0.8, 0.1), (0.8, 0.8, 1.2)), 0.03) for _ in range(25)]
+    checker = CollisionChecker(client, robot, apples=apples, self_collision=False)
+    ref = p.connect(p.DIRECT)
+    try:
+        ref_robot = UR5e(ref)
+        sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=0.05, physicsClientId=ref)
+        bodies = [
+            p.createMultiBody(0, sphere, -1, basePosition=c.tolist(), physicsClientId=ref)
+            for c, _ in apples
+        ]
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=ref)
+        bodies.append(p.createMultiBody(0, plane, -1, physicsClientId=ref))
+        limits = robot.joint_limits_rad
+        n_hits = 0
+        for _ in range(300):
+            q = rng.uniform(limits[:, 0], limits[:, 1])
+            ref_robot.set_joints(q)
+            hit = any(
+                pt[3] != -1 or b != bodies[-1]  # the base stands on the plane
+                for b in bodies
+                for pt in p.getClosestPoints(ref_robot.body_id, b, 0.0, physicsClientId=ref)
+            )
+            assert checker.in_collision(q) == hit
+            n_hits += hit
+        assert 30 < n_hits < 270  # both verdicts were exercised
+    finally:
+        p.disconnect(ref)
+
+
+def test_checker_reports_ground_sphere_self_and_body(client: int) -> None:
+    """Each kind of contact is found and described."""
+    robot = UR5e(client)
+    q_home = robot.home_joints
+    cam = robot.world_from_camera(q_home)[:3, 3]
+    box = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.02, 0.02, 0.3), physicsClientId=client)
+    wrist = robot.link_frames(q_home)[4][:3, 3]
+    branch = p.createMultiBody(0, box, -1, basePosition=wrist.tolist(), physicsClientId=client)
+    free = CollisionChecker(client, robot)
+    assert free.first_contact(q_home) is None
+    apple = CollisionChecker(client, robot, apples=[(cam + np.array([0.03, 0.0, 0.0]), 0.04)])
+    contact = apple.first_contact(q_home)
+    assert contact is not None
+    assert contact.other == "sphere 0"
+    # The box's front face is the optical centre: 0.03 m away, minus the 0.04 + 0.02 m radius.
+    assert contact.distance_m == pytest.approx(-0.03, abs=1e-9)
+    assert "camera_link vs sphere 0" in contact.describe()
+    body = CollisionChecker(client, robot, obstacle_body_ids=[branch])
+    contact = body.first_contact(q_home)
+    assert contact is not None
+    assert contact.other == f"body {branch}"
+    down = q_home.copy()
+    down[1] = 0.3  # shoulder lift pointing the upper arm below the horizon: into the ground
+    contact = free.first_contact(down)
+    assert contact is not None
+    assert contact.other == "ground"
+    folded = np.array([0.0, -math.pi / 2, math.pi, 0.0, math.pi / 2, 0.0])  # forearm on shoulder
+    contact = free.first_contact(folded)
+    assert contact is not None
+    assert contact.other in robot.link_names
+    np.testing.assert_allclose(robot.joints(), q_home, atol=1e-12)  # state restored
+
+
+def test_leaving_out_apple_padding(client: int) -> None:
+    """padded_spheres are used as given, apples get apple_padding_m added."""
+    robot = UR5e(client)
+    cam = robot.world_from_camera(robot.home_joints)[:3, 3]
+    centre = cam + np.array([0.045, 0.0, 0.0])  # 4.5 cm in front of the lens (the box face)
+    q = robot.home_joints
+    assert not CollisionChecker(client, robot, padded_spheres=[(centre, 0.03)]).in_collision(q)
+    assert CollisionChecker(client, robot, apples=[(centre, 0.03)]).in_collision(q)
+    assert not CollisionChecker(
+        client, robot, apples=[(centre, 0.03)], apple_padding_m=0.0
+    ).in_collision(q)
+
+
+def test_free_straight_path_is_used(client: int) -> None:
+    """Without obstacles in the way the straight joint path is returned, checked and dense."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    checker = CollisionChecker(client, robot)
+    res = plan_motion(robot, checker, q_a, q_b)
+    assert res.success
+    assert res.planner == "straight"
+    assert res.reason == "ok"
+    _assert_valid_path(checker, res.path, q_a, q_b)
+    assert res.path_length_rad == pytest.approx(1.0, abs=1e-9)
+    assert res.n_checks >= len(res.path)
+
+
+def test_blocked_straight_path_is_solved_by_rrtconnect(client: int) -> None:
+    """A keep-out sphere on the camera's straight sweep forces RRTConnect; the path avoids it at
+    0.25 degree resolution, and the same seed gives the same path."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
+    checker = CollisionChecker(client, robot, apples=[(mid_cam, 0.05)])
+    assert first_colliding(checker, np.stack([q_a, q_b]), math.radians(1.0)) is not None
+    res = plan_motion(robot, checker, q_a, q_b, seed=3)
+    assert res.success, res.reason
+    assert res.planner == "rrtconnect"
+    _assert_valid_path(checker, res.path, q_a, q_b)
+    assert res.path_length_rad > 1.0  # a detour
+    again = plan_motion(robot, checker, q_a, q_b, seed=3)
+    assert np.array_equal(again.path, res.path)
+    np.testing.assert_allclose(robot.joints(), robot.home_joints, atol=1e-12)
+
+
+def test_blocked_by_a_branch_body(client: int) -> None:
+    """An obstacle body (a vertical bar like a branch) across the sweep is avoided too."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
+    bar = p.createCollisionShape(
+        p.GEOM_BOX, halfExtents=(0.015, 0.015, 0.1), physicsClientId=client
+    )
+    branch = p.createMultiBody(0, bar, -1, basePosition=mid_cam.tolist(), physicsClientId=client)
+    checker = CollisionChecker(client, robot, obstacle_body_ids=[branch])
+    res = plan_motion(robot, checker, q_a, q_b, seed=0)
+    assert res.success, res.reason
+    assert res.planner == "rrtconnect"
+    _assert_valid_path(checker, res.path, q_a, q_b)
+
+
+def test_goal_inside_an_obstacle_fails_with_reason(client: int) -> None:
+    """A goal whose camera is inside a keep-out sphere is reported, not raised."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    goal_cam = robot.world_from_camera(q_b)[:3, 3]
+    checker = CollisionChecker(client, robot, apples=[(goal_cam, 0.05)])
+    res = plan_motion(robot, checker, q_a, q_b)
+    assert not res.success
+    assert res.reason.startswith("goal in collision: camera_link vs sphere 0")
+    assert res.path.shape == (0, 6)
+    start = plan_motion(robot, checker, q_b, q_a)
+    assert not start.success
+    assert start.reason.startswith("start in collision")
+
+
+def test_no_path_in_time_fails_with_reason(client: int) -> None:
+    """When the planner's time is up the failure says so."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
+    checker = CollisionChecker(client, robot, apples=[(mid_cam, 0.05)])
+    res = plan_motion(robot, checker, q_a, q_b, timeout_s=1e-4)
+    assert not res.success
+    assert res.reason.startswith("no collision-free path found")
+    assert res.planner == "rrtconnect"
+
+
+def test_bad_arguments_raise(client: int) -> None:
+    """Malformed inputs are ValueErrors naming the argument; limits violations are results."""
+    robot = UR5e(client)
+    checker = CollisionChecker(client, robot)
+    q = robot.home_joints
+    with pytest.raises(ValueError, match="q_to"):
+        plan_motion(robot, checker, q, np.zeros(3))
+    with pytest.raises(ValueError, match="max_step_rad"):
+        plan_motion(robot, checker, q, q, max_step_rad=0.0)
+    with pytest.raises(ValueError, match="apple_padding_m"):
+        CollisionChecker(client, robot, apple_padding_m=-0.01)
+    with pytest.raises(ValueError, match="obstacle_body_ids"):
+        CollisionChecker(client, robot, obstacle_body_ids=[robot.body_id])
+    beyond = q.copy()
+    beyond[2] = 3.5  # elbow limit is pi
+    res = plan_motion(robot, checker, q, beyond)
+    assert not res.success
+    assert "outside the joint limits" in res.reason
