@@ -3,8 +3,9 @@
 Frames
 ------
 The robot base frame is UR's DH base frame ``F0`` (z up along the shoulder-pan axis) translated to
-``base_in_world``; at ``q = 0`` the arm stretches along world -x, so "facing +x" means a shoulder
-pan near pi (see :data:`HOME_JOINTS_RAD`). The standard DH chain is
+``base_in_world`` (no rotation); at ``q = 0`` the arm stretches horizontally along world -x. The
+start pose :data:`HOME_JOINTS_RAD` is a tucked pose, wrist above the shoulder, with the camera in
+front of the base looking along +x. The standard DH chain is
 ``F_i = F_{i-1} Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``.
 
 The URDF links are placed so that the kinematic chain of the URDF is the DH chain exactly:
