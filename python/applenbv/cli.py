@@ -237,6 +237,23 @@ class ProgressTable:
         )
 
 
+@dataclass
+class _ControlProgress:
+    """One short line every 10 control views (the control takes a while the first time)."""
+
+    stream: TextIO
+    reached: int = 0
+
+    def __call__(self, view: ViewRecord) -> None:
+        self.reached += int(view.reached)
+        if view.index % 10 == 0:
+            print(
+                f"  control: {view.index + 1} views asked, {self.reached} reached",
+                file=self.stream,
+                flush=True,
+            )
+
+
 def _opt(value: int | None) -> str:
     return "-" if value is None else str(value)
 
@@ -255,7 +272,11 @@ def _control(args: argparse.Namespace, scene: Scene, stream: TextIO) -> ControlR
     if not args.quiet:
         print(f"control reference (cache {cache}) ...", file=stream, flush=True)
     reference, cached = control_reference(
-        scene, voxel_size_m=args.voxel_size, seed=args.seed, cache_dir=cache
+        scene,
+        voxel_size_m=args.voxel_size,
+        seed=args.seed,
+        cache_dir=cache,
+        on_view=None if args.quiet else _ControlProgress(stream),
     )
     if not args.quiet:
         how = "from cache" if cached else "computed"

@@ -22,9 +22,10 @@ Built-in planners
     ``control``
         The exhaustive reference (the denominator of the coverage metric): a dense fixed set of
         views made from the scene's ground truth (an oracle, like the seed's human operator) --
-        every front bin of every true apple, plus a grid of positions on shells around the apples'
-        centroid looking at the centroid; views out of reach are left out. Stops when the list is
-        exhausted.
+        every front bin of every true apple, a grid of positions on shells around the apples'
+        centroid looking at the centroid, and a grid in the start pose's vertical plane with the
+        start orientation (everything ``random`` could see); views out of reach are left out.
+        Stops when the list is exhausted.
 """
 
 from __future__ import annotations
@@ -100,6 +101,9 @@ class PlannerConfig:
         Elevations of the control's grid (deg).
     control_bin_views : bool
         Whether the control also takes every front bin view of every true apple, default True.
+    control_plane_y_m, control_plane_z_m : tuple of float
+        Grid of the control's views in the start pose's vertical plane with the start
+        orientation (what ``random`` can see), world ``y`` and ``z`` (m).
     """
 
     shoulder_height_m: float = 0.1625
@@ -115,6 +119,8 @@ class PlannerConfig:
     control_azimuths_deg: tuple[float, ...] = (-75.0, -50.0, -25.0, 0.0, 25.0, 50.0, 75.0)
     control_elevations_deg: tuple[float, ...] = (-40.0, -15.0, 10.0, 35.0, 60.0)
     control_bin_views: bool = True
+    control_plane_y_m: tuple[float, ...] = (-0.3, -0.15, 0.0, 0.15, 0.3)
+    control_plane_z_m: tuple[float, ...] = (0.4, 0.55, 0.7, 0.85)
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -504,7 +510,7 @@ class ControlPlanner:
 
 
 def control_views(context: PlannerContext) -> list[ViewRequest]:
-    """The control's views: every front bin of every true apple, then the centroid shells.
+    """The control's views: every front bin of every true apple, the centroid shells, the plane.
 
     Parameters
     ----------
@@ -546,6 +552,26 @@ def control_views(context: PlannerContext) -> list[ViewRequest]:
                     )
                 )
     views.extend(_shell_views(context, centers.mean(axis=0)))
+    views.extend(_plane_views(context))
+    return views
+
+
+def _plane_views(context: PlannerContext) -> list[ViewRequest]:
+    """Grid views in the start pose's vertical plane with the start orientation, within reach."""
+    cfg = context.config
+    start = np.asarray(context.start_position, dtype=np.float64)
+    rotation = np.asarray(context.start_world_from_camera, dtype=np.float64)
+    views = []
+    for z in cfg.control_plane_z_m:
+        for y in cfg.control_plane_y_m:
+            position = np.array([start[0], y, z])
+            reachable = np.linalg.norm(position - context.shoulder) <= cfg.reach_m
+            if not reachable or z < cfg.min_z_m:
+                continue
+            target = position + cfg.random_target_distance_m * rotation[:, 2]
+            views.append(
+                ViewRequest(position=position, world_from_camera=rotation.copy(), target=target)
+            )
     return views
 
 
