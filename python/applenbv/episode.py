@@ -214,6 +214,8 @@ class ViewRecord:
         Spheres fitted after the view.
     times : StageTimes
         Stage timings.
+    position_error_m, angle_error_rad : float
+        Error of the reached camera pose against the request (NaN when unknown or failed).
     """
 
     index: int
@@ -231,6 +233,8 @@ class ViewRecord:
     n_occupied: int
     n_spheres: int
     times: StageTimes
+    position_error_m: float = float("nan")
+    angle_error_rad: float = float("nan")
 
     def to_json(self) -> dict[str, object]:
         """The record as a JSON-ready dict (the ``views`` entries of result.json)."""
@@ -251,6 +255,8 @@ class ViewRecord:
             "n_spheres": self.n_spheres,
             "selection_ms": self.times.selection_ms,
             "times": self.times.to_json(),
+            "position_error_m": self.position_error_m,
+            "angle_error_rad": self.angle_error_rad,
         }
 
 
@@ -465,7 +471,7 @@ class _Runner:
             target=np.asarray(position, dtype=np.float64)
             + self.cfg.planner.random_target_distance_m * np.asarray(rotation)[:, 2],
         )
-        self._scan_and_record(request, "start", {})
+        self._scan_and_record(request, "start", {}, (0.0, 0.0))
         stop_reason = self._loop()
         return self._result(stop_reason)
 
@@ -488,7 +494,11 @@ class _Runner:
             times["motion_ms"] = float(move.motion_ms)
             if move.success:
                 self.n_moves += 1
-                self._scan_and_record(request, "move", times)
+                errors = (
+                    float(getattr(move, "position_error_m", float("nan"))),
+                    float(getattr(move, "angle_error_rad", float("nan"))),
+                )
+                self._scan_and_record(request, "move", times, errors)
             else:
                 self.planner.mark_unreachable(request)
                 self._record(request, "move", times, reached=False, reason=str(move.reason))
@@ -503,7 +513,13 @@ class _Runner:
             n_moves=self.n_moves,
         )
 
-    def _scan_and_record(self, request: ViewRequest, kind: str, times: dict[str, float]) -> None:
+    def _scan_and_record(
+        self,
+        request: ViewRequest,
+        kind: str,
+        times: dict[str, float],
+        errors: tuple[float, float],
+    ) -> None:
         before = self.vmap.n_occupied
         scan = _timed_scan(self.world, times)
         points = np.ascontiguousarray(scan.points_in_world, dtype=np.float64).reshape(-1, 3)
@@ -522,6 +538,7 @@ class _Runner:
             reason="ok",
             n_raw_points=len(points),
             n_points_added=self.vmap.n_occupied - before,
+            errors=errors,
         )
 
     def _fit(self) -> None:
@@ -542,6 +559,7 @@ class _Runner:
         reason: str,
         n_raw_points: int = 0,
         n_points_added: int = 0,
+        errors: tuple[float, float] = (float("nan"), float("nan")),
     ) -> None:
         record = ViewRecord(
             index=len(self.views),
@@ -559,6 +577,8 @@ class _Runner:
             n_occupied=int(self.vmap.n_occupied),
             n_spheres=len(self.spheres),
             times=StageTimes(**times),
+            position_error_m=errors[0],
+            angle_error_rad=errors[1],
         )
         self.views.append(record)
         if self.on_view is not None:
