@@ -75,6 +75,33 @@ def test_checker_agrees_with_pybullet_on_spheres_and_ground(client: int) -> None
         p.disconnect(ref)
 
 
+def test_broad_phase_misses_no_self_or_body_contact(client: int) -> None:
+    """Skipping PyBullet queries for far-apart links/bodies never changes the verdict: compared
+    with querying every non-adjacent link pair and every body, over 400 random configurations."""
+    robot = UR5e(client)
+    bar = p.createCollisionShape(p.GEOM_BOX, halfExtents=(0.02, 0.3, 0.02), physicsClientId=client)
+    branch = p.createMultiBody(0, bar, -1, basePosition=(0.5, 0.0, 0.6), physicsClientId=client)
+    checker = CollisionChecker(client, robot, obstacle_body_ids=[branch], ground_z_m=None)
+    rng = np.random.default_rng(11)
+    limits = robot.joint_limits_rad
+    n_hits = 0
+    for _ in range(400):
+        q = rng.uniform(limits[:, 0], limits[:, 1])
+        verdict = checker.in_collision(q)
+        robot.set_joints(q)
+        body = robot.body_id
+        hit = any(
+            p.getClosestPoints(
+                body, body, 0.0, robot.link_index(a), robot.link_index(b), physicsClientId=client
+            )
+            for a, b in checker.self_pairs
+        ) or bool(p.getClosestPoints(body, branch, 0.0, physicsClientId=client))
+        assert verdict == hit
+        n_hits += hit
+    assert 40 < n_hits < 360
+    assert checker.n_pybullet_queries < 400 * (len(checker.self_pairs) + 1) / 2
+
+
 def test_checker_reports_ground_sphere_self_and_body(client: int) -> None:
     """Each kind of contact is found and described."""
     robot = UR5e(client)

@@ -14,8 +14,9 @@ What counts as an obstacle
 
 Spheres and the ground are checked analytically against the robot's own collision primitives
 (:data:`ARM_SHAPES` and the camera box) using the numpy DH kinematics. Self-collision and
-obstacle bodies use PyBullet's ``getClosestPoints`` on the robot body in the caller's client; the
-joint state is set for the query and restored afterwards, so rendering is not disturbed.
+obstacle bodies use PyBullet's ``getClosestPoints`` on the robot body in the caller's client,
+only for link pairs / bodies whose bounding volumes come within 2 cm of each other; the joint
+state is set for those queries and restored afterwards, so rendering is not disturbed.
 """
 
 from __future__ import annotations
@@ -163,6 +164,20 @@ class _ShapeTable:
         return np.asarray(out, dtype=np.float64)
 
 
+_BROAD_PAD_M = 0.02
+"""Margin (m) on the bounding-volume test that decides which PyBullet queries to make; larger
+than Bullet's contact margins so the exact query decides every close case."""
+
+
+def _body_aabb(client: int, body: int) -> FloatArray:
+    """(2, 3) world AABB (lower, upper) of all links of a PyBullet body."""
+    n_links = p.getNumJoints(body, physicsClientId=client)
+    boxes = [p.getAABB(body, link, physicsClientId=client) for link in range(-1, n_links)]
+    lo = np.min([bx[0] for bx in boxes], axis=0)
+    hi = np.max([bx[1] for bx in boxes], axis=0)
+    return np.array([lo, hi], dtype=np.float64)
+
+
 class CollisionChecker:
     """Answers "is the arm in collision at q?" for IK and motion planning.
 
@@ -180,6 +195,8 @@ class CollisionChecker:
         Extra keep-out spheres (m), used as given (no padding added).
     obstacle_body_ids : sequence of int
         PyBullet bodies the arm must not touch (branches; see the module docstring on leaves).
+        They must stay where they are: their bounding boxes are read once, here, to skip
+        PyBullet queries for bodies far from the arm.
     ground_z_m : float or None
         Height (m) of the ground plane; None disables the ground check. Default 0.
     self_collision : bool
@@ -229,7 +246,20 @@ class CollisionChecker:
             else ()
         )
         self._table = _ShapeTable(robot.shapes, robot.link_names)
+        pairs = [
+            (i, j, k)
+            for k, (la, lb) in enumerate(self.self_pairs)
+            for i, si in enumerate(robot.shapes)
+            for j, sj in enumerate(robot.shapes)
+            if si.link == la and sj.link == lb
+        ]
+        self._pair_shapes = np.array([(i, j) for i, j, _ in pairs], dtype=np.intp).reshape(-1, 2)
+        self._pair_link = np.array([k for _, _, k in pairs], dtype=np.intp)
+        self._obstacle_aabbs = np.array(
+            [_body_aabb(client, b) for b in self.obstacle_body_ids], dtype=np.float64
+        ).reshape(-1, 2, 3)
         self.n_checks = 0
+        self.n_pybullet_queries = 0
         self._holding = False
 
     @property
@@ -246,9 +276,10 @@ class CollisionChecker:
         frames[N_JOINTS + 2] = links[N_JOINTS] @ self.robot.tool0_from_camera
         return frames
 
-    def _analytic_contact(self, q: FloatArray) -> Contact | None:
+    def _analytic_contact(
+        self, a: FloatArray, b: FloatArray, rot: FloatArray, mid: FloatArray, reach: FloatArray
+    ) -> Contact | None:
         table = self._table
-        a, b, rot = table.world_ends(self._frames(q))
         best: Contact | None = None
         if self.ground_z_m is not None:
             gaps = np.where(table.on_ground, np.inf, table.lowest_z(a, b, rot) - self.ground_z_m)
@@ -257,8 +288,6 @@ class CollisionChecker:
                 best = Contact(table.shapes[i].link, "ground", float(gaps[i]))
         if len(self.sphere_radii):
             # Broad phase: each shape's bounding ball against each sphere.
-            mid = (a + b) / 2.0
-            reach = table.length / 2.0 + table.bound_radius
             diff = self.sphere_centers[None, :, :] - mid[:, None, :]
             near = (
                 np.einsum("sni,sni->sn", diff, diff)
@@ -273,9 +302,31 @@ class CollisionChecker:
                     best = Contact(table.shapes[s].link, f"sphere {cols[k]}", float(gaps[s, k]))
         return best
 
-    def _pybullet_contact(self) -> Contact | None:
+    def _broad_phase(
+        self, mid: FloatArray, reach: FloatArray
+    ) -> tuple[list[tuple[str, str]], list[int]]:
+        """Self pairs and obstacle bodies whose bounding volumes come within ``_BROAD_PAD_M``."""
+        ps = self._pair_shapes
+        pairs: list[tuple[str, str]] = []
+        if len(ps):
+            diff = mid[ps[:, 0]] - mid[ps[:, 1]]
+            limit = reach[ps[:, 0]] + reach[ps[:, 1]] + _BROAD_PAD_M
+            near = np.einsum("pi,pi->p", diff, diff) <= limit * limit
+            pairs = [self.self_pairs[k] for k in np.unique(self._pair_link[near])]
+        bodies: list[int] = []
+        for body, (lo, hi) in zip(self.obstacle_body_ids, self._obstacle_aabbs, strict=True):
+            outside = np.maximum(np.maximum(lo - mid, mid - hi), 0.0)
+            gap = np.sqrt(np.einsum("si,si->s", outside, outside)) - reach
+            if np.any(gap <= _BROAD_PAD_M):
+                bodies.append(body)
+        return pairs, bodies
+
+    def _pybullet_contact(
+        self, pairs: Sequence[tuple[str, str]], bodies: Sequence[int]
+    ) -> Contact | None:
         body, cid = self.robot.body_id, self.client
-        for a, b in self.self_pairs:
+        self.n_pybullet_queries += len(pairs) + len(bodies)
+        for a, b in pairs:
             pts = p.getClosestPoints(
                 body,
                 body,
@@ -286,7 +337,7 @@ class CollisionChecker:
             )
             if pts:
                 return Contact(a, b, float(min(pt[8] for pt in pts)))
-        for obstacle in self.obstacle_body_ids:
+        for obstacle in bodies:
             pts = p.getClosestPoints(body, obstacle, 0.0, physicsClientId=cid)
             if pts:
                 pt = min(pts, key=lambda x: x[8])
@@ -308,16 +359,23 @@ class CollisionChecker:
         """
         qa = check_joints(q)
         self.n_checks += 1
-        contact = self._analytic_contact(qa)
-        if contact is not None or not (self.self_pairs or self.obstacle_body_ids):
+        table = self._table
+        a, b, rot = table.world_ends(self._frames(qa))
+        mid = (a + b) / 2.0
+        reach = table.length / 2.0 + table.bound_radius
+        contact = self._analytic_contact(a, b, rot, mid, reach)
+        if contact is not None:
             return contact
+        pairs, bodies = self._broad_phase(mid, reach)
+        if not (pairs or bodies):
+            return None
         if self._holding:
             self.robot.set_joints(qa)
-            return self._pybullet_contact()
+            return self._pybullet_contact(pairs, bodies)
         saved = self.robot.joints()
         try:
             self.robot.set_joints(qa)
-            return self._pybullet_contact()
+            return self._pybullet_contact(pairs, bodies)
         finally:
             self.robot.set_joints(saved)
 

@@ -250,6 +250,8 @@ def solve_ik(
     target, qs = _validate(
         robot, world_from_camera_target, q_start, max_restarts, (position_tol_m, angle_tol_rad)
     )
+    if checker is not None and checker.robot is not robot:
+        raise ValueError("checker must be built for the same robot (checker.robot is not robot)")
     if not isinstance(max_solutions, int) or max_solutions < 1:
         raise ValueError(f"max_solutions must be an int >= 1, got {max_solutions!r}")
     world_from_tool0 = target @ np.linalg.inv(robot.tool0_from_camera)

@@ -103,6 +103,8 @@ def _validate(
         raise TypeError(f"robot must be a UR5e, got {type(robot).__name__}")
     if not isinstance(checker, CollisionChecker):
         raise TypeError(f"checker must be a CollisionChecker, got {type(checker).__name__}")
+    if checker.robot is not robot:
+        raise ValueError("checker must be built for the same robot (checker.robot is not robot)")
     a = check_joints(q_from, "q_from")
     b = check_joints(q_to, "q_to")
     for name, value in zip(("max_step_rad", "timeout_s"), steps, strict=True):
@@ -198,7 +200,12 @@ def _plan(
     verify_step = max_step_rad / 4.0
     attempt = 0
     while time.perf_counter() < deadline:
-        path = _rrtconnect(robot, checker, a, b, seed + attempt, max_step_rad, deadline, simplify)
+        try:
+            path = _rrtconnect(
+                robot, checker, a, b, seed + attempt, max_step_rad, deadline, simplify
+            )
+        except (ImportError, RuntimeError) as err:  # OMPL missing, or a C++ exception from it
+            return fail(f"planner error: {type(err).__name__}: {err}", "rrtconnect")
         attempt += 1
         if path is None:
             break
