@@ -162,3 +162,22 @@ def test_bad_target_raises(client: int) -> None:
         solve_ik(robot, bad, q_start=robot.home_joints)
     with pytest.raises(ValueError, match="q_start"):
         solve_ik(robot, np.eye(4), q_start=np.zeros(4))
+
+
+def test_rotation_error_is_the_rotation_vector_including_near_half_turns() -> None:
+    """exp(rotation_error(Rt, Rc)) @ Rc == Rt for random rotations and angles close to pi."""
+    from scipy.spatial.transform import Rotation
+
+    from applenbv.world.robot.kinematics import rotation_error
+
+    rng = np.random.default_rng(4)
+    for k in range(300):
+        r_current = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = math.pi - 10.0 ** -rng.uniform(1, 9) if k % 2 else rng.uniform(0, math.pi)
+        r_target = Rotation.from_rotvec(axis * angle).as_matrix() @ r_current
+        rotvec = rotation_error(r_target, r_current)
+        recovered = Rotation.from_rotvec(rotvec).as_matrix() @ r_current
+        np.testing.assert_allclose(recovered, r_target, atol=1e-6)
+        assert np.linalg.norm(rotvec) == pytest.approx(angle, abs=1e-6)

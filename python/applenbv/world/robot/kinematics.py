@@ -290,11 +290,14 @@ def rotation_error(r_target: FloatArray, r_current: FloatArray) -> FloatArray:
     )
     if angle < 1e-9:
         return 0.5 * axis_raw
-    if math.pi - angle < 1e-6:
-        # Near 180 degrees: axis from the symmetric part (the antisymmetric part vanishes).
-        sym = (r_err + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(sym)))
-        axis = sym[:, k] / math.sqrt(max(sym[k, k], 1e-12))
+    if math.pi - angle < 1e-3:
+        # Near 180 degrees the antisymmetric part vanishes: the axis comes from the symmetric
+        # part, (R + R^T) / 2 = cos(a) I + (1 - cos(a)) k k^T, its sign from the antisymmetric.
+        kkt = ((r_err + r_err.T) / 2.0 - cos_angle * np.eye(3)) / (1.0 - cos_angle)
+        j = int(np.argmax(np.diag(kkt)))
+        axis = kkt[:, j] / math.sqrt(kkt[j, j])
+        if float(axis @ axis_raw) < 0.0:
+            axis = -axis
         return np.asarray(axis / np.linalg.norm(axis) * angle, dtype=np.float64)
     return np.asarray(axis_raw * (angle / (2.0 * math.sin(angle))), dtype=np.float64)
 
