@@ -7,10 +7,16 @@
 //!
 //! Modules:
 //! - [`error`]: the one error type and argument checks shared by every module.
+//! - [`bins`]: hemisphere-octant bins (16 per apple) and their centre directions.
+//! - [`planner`]: next-best-view selection with apple identities and visited bins across calls.
+//! - [`views`]: look-at rotations, the view for a bin and the reachability clamps.
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
 // -- modules (one line each; keep sorted) --
+pub mod bins;
+pub mod planner;
+pub mod views;
 
 pub use error::{NbvError, Result};
 

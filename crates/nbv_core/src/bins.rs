@@ -1,0 +1,326 @@
+//! Hemisphere-octant bins around an apple: which part of the apple's surface a point lies on.
+//!
+//! The sphere around an apple centre `c` is cut into 16 bins: 8 azimuth sectors of 45° times the
+//! upper and lower hemispheres. Azimuth is measured counter-clockwise about world +z from `u`, the
+//! horizontal unit vector from `c` toward `toward_in_world` (the robot base), so bin 0 always
+//! starts on the side of the apple that faces the robot, whatever the apple's position.
+//!
+//! For a point `p`, with `d = p − c`:
+//! - `φ = atan2(d · w, d · u)` wrapped into `[0, 2π)`, where `w = ẑ × u` (`u` turned 90°
+//!   counter-clockwise); sector `s = ⌊φ / 45°⌋` clamped to `0..=7`;
+//! - bin `= s` when `d.z ≥ 0` (upper hemisphere), `s + 8` when `d.z < 0` (lower).
+//!
+//! A point whose horizontal offset is exactly zero (straight above or below `c`, or `c` itself)
+//! has `atan2(0, 0) = 0`, so `φ = 0` and it falls in sector 0 (bin 0 above or at `c`, bin 8
+//! below).
+//!
+//! Front-facing bins ([`FRONT_BINS`]) are those whose sector centre is within 90° of `u`:
+//! sectors 0, 1, 6, 7 in both hemispheres. A bin's centre direction ([`BinFrame::direction`]) is
+//! the sector's middle azimuth `(s + 0.5)·45°` at elevation +45° (upper) or −45° (lower).
+
+use std::f64::consts::{FRAC_PI_4, TAU};
+
+use nalgebra::{Point3, Unit, Vector3};
+
+use crate::error::check_finite3;
+use crate::{NbvError, Result};
+
+/// Number of bins around an apple: 8 azimuth sectors × 2 hemispheres.
+pub const N_BINS: usize = 16;
+
+/// Number of azimuth sectors per hemisphere.
+pub const N_SECTORS: usize = 8;
+
+/// Bins whose sector centre is within 90° of the direction toward the robot base, sorted.
+pub const FRONT_BINS: [usize; 8] = [0, 1, 6, 7, 8, 9, 14, 15];
+
+/// Horizontal offsets shorter than this (metres) make `toward_in_world` directly above or below
+/// the centre, where the azimuth reference `u` is undefined.
+pub const MIN_HORIZONTAL_M: f64 = 1e-9;
+
+/// Whether `bin` (in `0..16`) faces the robot base: its sector centre is within 90° of `u`.
+pub fn is_front_bin(bin: usize) -> bool {
+    bin < N_BINS && matches!(bin % N_SECTORS, 0 | 1 | 6 | 7)
+}
+
+/// Checks that `bin` is a valid bin index.
+///
+/// # Errors
+/// [`NbvError::InvalidArgument`] naming `name` when `bin >= 16`.
+pub fn check_bin(name: &'static str, bin: i64) -> Result<usize> {
+    if (0..N_BINS as i64).contains(&bin) {
+        Ok(bin as usize)
+    } else {
+        Err(NbvError::invalid(
+            name,
+            format!("must be a bin index in 0..=15, got {bin}"),
+        ))
+    }
+}
+
+/// The azimuth frame of one apple: its centre and the horizontal reference directions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BinFrame {
+    center: Point3<f64>,
+    /// Horizontal unit vector from the centre toward `toward_in_world` (azimuth 0).
+    u: Vector3<f64>,
+    /// `ẑ × u`: horizontal unit vector at azimuth +90°.
+    w: Vector3<f64>,
+}
+
+impl BinFrame {
+    /// The bin frame of an apple at `center`, with azimuth 0 pointing at `toward_in_world`.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `center` or `toward_in_world` when a coordinate is not
+    /// finite, and naming `toward_in_world` when it lies directly above or below `center`
+    /// (horizontal distance below [`MIN_HORIZONTAL_M`]).
+    pub fn new(center: [f64; 3], toward_in_world: [f64; 3]) -> Result<Self> {
+        let center = Point3::from(check_finite3("center", center)?);
+        let toward = Point3::from(check_finite3("toward_in_world", toward_in_world)?);
+        let horizontal = Vector3::new(toward.x - center.x, toward.y - center.y, 0.0);
+        let length = horizontal.norm();
+        if length.is_nan() || length < MIN_HORIZONTAL_M {
+            return Err(NbvError::invalid(
+                "toward_in_world",
+                format!(
+                    "must not lie directly above or below center (horizontal distance {length} m, \
+                     need at least {MIN_HORIZONTAL_M} m), got {:?} for center {:?}",
+                    <[f64; 3]>::from(toward.coords),
+                    <[f64; 3]>::from(center.coords)
+                ),
+            ));
+        }
+        let u = horizontal / length;
+        let w = Vector3::new(-u.y, u.x, 0.0);
+        Ok(Self { center, u, w })
+    }
+
+    /// The apple centre.
+    pub fn center(&self) -> Point3<f64> {
+        self.center
+    }
+
+    /// Horizontal unit vector from the centre toward `toward_in_world` (azimuth 0).
+    pub fn toward_unit(&self) -> Vector3<f64> {
+        self.u
+    }
+
+    /// The azimuth of `point` about world +z from `u`, counter-clockwise, in `[0, 2π)`.
+    ///
+    /// A point with no horizontal offset from the centre has azimuth 0.
+    pub fn azimuth(&self, point: &Point3<f64>) -> f64 {
+        let d = point - self.center;
+        let phi = d.dot(&self.w).atan2(d.dot(&self.u));
+        if phi < 0.0 {
+            // phi + TAU may round to TAU for phi = -tiny: the sector clamp below handles it.
+            phi + TAU
+        } else {
+            phi
+        }
+    }
+
+    /// The bin (0..16) of a finite `point`; a non-finite point gets a meaningless bin, so check
+    /// the input first (as [`bin_indices`] does).
+    pub fn bin_of(&self, point: &Point3<f64>) -> usize {
+        let phi = self.azimuth(point);
+        let sector = ((phi / FRAC_PI_4).floor() as usize).min(N_SECTORS - 1);
+        if point.z - self.center.z >= 0.0 {
+            sector
+        } else {
+            sector + N_SECTORS
+        }
+    }
+
+    /// The centre direction of `bin` as a world unit vector: azimuth `(s + 0.5)·45°` from `u`,
+    /// elevation +45° for the upper bins 0..8 and −45° for the lower bins 8..16.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `bin` when `bin >= 16`.
+    pub fn direction(&self, bin: usize) -> Result<Unit<Vector3<f64>>> {
+        let bin = check_bin("bin", bin as i64)?;
+        let sector = bin % N_SECTORS;
+        let azimuth = (sector as f64 + 0.5) * FRAC_PI_4;
+        let elevation = if bin < N_SECTORS {
+            FRAC_PI_4
+        } else {
+            -FRAC_PI_4
+        };
+        let horizontal = self.u * azimuth.cos() + self.w * azimuth.sin();
+        let v = horizontal * elevation.cos() + Vector3::z() * elevation.sin();
+        Ok(Unit::new_normalize(v))
+    }
+
+    /// Adds the bin of every point to `counts`.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `name` when a point has a non-finite coordinate.
+    pub fn accumulate(
+        &self,
+        name: &'static str,
+        points: impl IntoIterator<Item = Point3<f64>>,
+        counts: &mut [u64; N_BINS],
+    ) -> Result<()> {
+        for (i, point) in points.into_iter().enumerate() {
+            check_point(name, i, &point)?;
+            counts[self.bin_of(&point)] += 1;
+        }
+        Ok(())
+    }
+}
+
+fn check_point(name: &'static str, row: usize, point: &Point3<f64>) -> Result<()> {
+    if point.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(NbvError::invalid(
+            name,
+            format!(
+                "must have finite coordinates, got {:?} in row {row}",
+                <[f64; 3]>::from(point.coords)
+            ),
+        ))
+    }
+}
+
+/// The bin (0..16) of every point around the apple at `center`.
+///
+/// # Errors
+/// [`NbvError::InvalidArgument`] naming `points` for a non-finite point, `center` or
+/// `toward_in_world` as in [`BinFrame::new`].
+pub fn bin_indices(
+    points: &[Point3<f64>],
+    center: [f64; 3],
+    toward_in_world: [f64; 3],
+) -> Result<Vec<usize>> {
+    let frame = BinFrame::new(center, toward_in_world)?;
+    points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            check_point("points", i, p)?;
+            Ok(frame.bin_of(p))
+        })
+        .collect()
+}
+
+/// The number of points in each of the 16 bins around the apple at `center`.
+///
+/// # Errors
+/// As [`bin_indices`].
+pub fn bin_counts(
+    points: &[Point3<f64>],
+    center: [f64; 3],
+    toward_in_world: [f64; 3],
+) -> Result<[u64; N_BINS]> {
+    let frame = BinFrame::new(center, toward_in_world)?;
+    let mut counts = [0; N_BINS];
+    frame.accumulate("points", points.iter().copied(), &mut counts)?;
+    Ok(counts)
+}
+
+/// The centre direction of `bin` around the apple at `center` (see [`BinFrame::direction`]).
+///
+/// # Errors
+/// As [`BinFrame::new`] and [`BinFrame::direction`].
+pub fn bin_direction(
+    bin: usize,
+    center: [f64; 3],
+    toward_in_world: [f64; 3],
+) -> Result<Unit<Vector3<f64>>> {
+    BinFrame::new(center, toward_in_world)?.direction(bin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const C: [f64; 3] = [0.8, -0.07, 0.6];
+    const BASE: [f64; 3] = [0.0, 0.0, 0.0];
+
+    fn frame() -> BinFrame {
+        BinFrame::new([0.0, 0.0, 0.0], [1.0, 0.0, 5.0]).unwrap()
+    }
+
+    #[test]
+    fn sector_zero_faces_the_base_and_sectors_run_counter_clockwise() {
+        // u = +x: +x is azimuth 0, +y is 90° (sector 2), -x 180° (sector 4), -y 270° (sector 6).
+        let f = frame();
+        let bin = |x: f64, y: f64, z: f64| f.bin_of(&Point3::new(x, y, z));
+        assert_eq!(bin(1.0, 0.1, 0.5), 0);
+        assert_eq!(bin(-0.1, 1.0, 0.5), 2);
+        assert_eq!(bin(0.1, 1.0, 0.5), 1);
+        assert_eq!(bin(-1.0, 0.1, 0.5), 3);
+        assert_eq!(bin(-1.0, -0.1, 0.5), 4);
+        assert_eq!(bin(0.1, -1.0, 0.5), 6);
+        assert_eq!(bin(1.0, -0.1, 0.5), 7);
+        assert_eq!(bin(1.0, -0.1, -0.5), 15);
+        assert_eq!(bin(1.0, 0.1, -0.5), 8);
+    }
+
+    #[test]
+    fn points_on_the_vertical_axis_are_in_sector_zero() {
+        let f = frame();
+        assert_eq!(f.bin_of(&Point3::new(0.0, 0.0, 0.0)), 0);
+        assert_eq!(f.bin_of(&Point3::new(0.0, 0.0, 1.0)), 0);
+        assert_eq!(f.bin_of(&Point3::new(0.0, 0.0, -1.0)), 8);
+        // -0.0 offsets do not flip the sector.
+        assert_eq!(f.bin_of(&Point3::new(-0.0, -0.0, 1.0)), 0);
+    }
+
+    #[test]
+    fn directions_are_in_their_own_bin_and_front_bins_face_the_base() {
+        let f = BinFrame::new(C, BASE).unwrap();
+        let c = Point3::from(C);
+        for bin in 0..N_BINS {
+            let v = f.direction(bin).unwrap();
+            assert!((v.norm() - 1.0).abs() < 1e-12);
+            assert_eq!(f.bin_of(&(c + v.into_inner() * 0.05)), bin);
+            let horizontal = Vector3::new(v.x, v.y, 0.0);
+            assert_eq!(
+                horizontal.dot(&f.toward_unit()) > 0.0,
+                FRONT_BINS.contains(&bin)
+            );
+            assert_eq!(is_front_bin(bin), FRONT_BINS.contains(&bin));
+        }
+        assert!(!is_front_bin(16));
+    }
+
+    #[test]
+    fn bad_arguments_are_named() {
+        let err = BinFrame::new(C, [0.8, -0.07, 2.0]).unwrap_err();
+        assert!(err.to_string().starts_with("toward_in_world must not lie"));
+        let err = BinFrame::new([f64::NAN, 0.0, 0.0], BASE).unwrap_err();
+        assert!(err.to_string().starts_with("center must have finite"));
+        let err = bin_direction(16, C, BASE).unwrap_err();
+        assert!(err.to_string().starts_with("bin must be a bin index"));
+        let err = bin_indices(&[Point3::new(0.0, f64::INFINITY, 0.0)], C, BASE).unwrap_err();
+        assert!(err.to_string().contains("row 0"));
+        assert_eq!(
+            check_bin("bin", -1).unwrap_err().to_string(),
+            "bin must be a bin index in 0..=15, got -1"
+        );
+    }
+
+    #[test]
+    fn counts_sum_to_the_number_of_points_and_empty_input_is_empty() {
+        let points: Vec<_> = (0..100)
+            .map(|i| {
+                let t = f64::from(i) * 0.37;
+                Point3::new(
+                    C[0] + t.cos() * 0.05,
+                    C[1] + t.sin() * 0.05,
+                    C[2] + (t * 3.1).sin() * 0.04,
+                )
+            })
+            .collect();
+        let counts = bin_counts(&points, C, BASE).unwrap();
+        assert_eq!(counts.iter().sum::<u64>(), 100);
+        let indices = bin_indices(&points, C, BASE).unwrap();
+        for (i, &b) in indices.iter().enumerate() {
+            assert!(b < N_BINS, "point {i} got bin {b}");
+        }
+        assert!(bin_indices(&[], C, BASE).unwrap().is_empty());
+        assert_eq!(bin_counts(&[], C, BASE).unwrap(), [0; N_BINS]);
+    }
+}
