@@ -374,6 +374,7 @@ fn validate(points: &[Point3<f64>], spheres: &[SphereObservation<'_>]) -> Result
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)] // tests: a panic is the failure report
 mod tests {
     use super::*;
 

@@ -1,7 +1,7 @@
 //! Camera views: look-at rotations, the view for a bin and the arm's reachability clamps.
 //!
 //! # Camera frame
-//! OpenCV optical frame: +z is the optical axis (forward), +x points right in the image, +y down.
+//! `OpenCV` optical frame: +z is the optical axis (forward), +x points right in the image, +y down.
 //! [`look_at`] returns `world_from_camera`, the rotation whose columns are the camera axes in
 //! world coordinates.
 //!
@@ -184,7 +184,7 @@ impl ReachLimits {
         let b = direction.dot(&a);
         let q = a.norm_squared() - reach * reach;
         let disc = b * b - q;
-        if !(disc >= 0.0) {
+        if disc.is_nan() || disc < 0.0 {
             return None;
         }
         let root = disc.sqrt();
@@ -308,7 +308,7 @@ pub fn view_for_bin(center: [f64; 3], bin: usize, settings: &ViewSettings) -> Re
     let (position, clamped) = settings.limits.clamp(&c, &direction, standoff);
     let forward = c - position;
     let distance = forward.norm();
-    if !(distance >= MIN_VIEW_DISTANCE_M) {
+    if distance.is_nan() || distance < MIN_VIEW_DISTANCE_M {
         return Err(NbvError::invalid(
             "reach_m",
             format!(
@@ -327,6 +327,7 @@ pub fn view_for_bin(center: [f64; 3], bin: usize, settings: &ViewSettings) -> Re
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)] // tests: a panic is the failure report
 mod tests {
     use super::*;
 
