@@ -4,9 +4,28 @@ The geometry (occupancy map, RANSAC sphere fitting, hemisphere-octant bins, view
 Rust core, `applenbv._core`; the simulated world, the episode loop and the command line are Python.
 """
 
-from applenbv._core import NbvError, __version__
+from applenbv._core import (
+    FRONT_BINS,
+    NbvError,
+    NbvPlanner,
+    View,
+    __version__,
+    bin_counts,
+    bin_direction,
+    bin_indices,
+    look_at,
+    view_for_bin,
+)
 
 __all__ = [
+    "FRONT_BINS",
     "NbvError",
+    "NbvPlanner",
+    "View",
     "__version__",
+    "bin_counts",
+    "bin_direction",
+    "bin_indices",
+    "look_at",
+    "view_for_bin",
 ]

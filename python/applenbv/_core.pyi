@@ -1,11 +1,235 @@
 """Stub of the Rust extension `applenbv._core` (hand-written; checked by mypy.stubtest)."""
 
+from collections.abc import Sequence
+from typing import Any, final
+
+import numpy as np
+import numpy.typing as npt
+
 __all__ = [
+    "FRONT_BINS",
     "NbvError",
+    "NbvPlanner",
+    "View",
     "__version__",
+    "bin_counts",
+    "bin_direction",
+    "bin_indices",
+    "look_at",
+    "view_for_bin",
 ]
 
 __version__: str
 
 class NbvError(ValueError):
     """Raised for invalid arguments, exceeded limits and malformed files; a ValueError."""
+
+FRONT_BINS: tuple[int, ...]
+"""Bins whose sector centre is within 90° of the direction toward the robot base:
+(0, 1, 6, 7, 8, 9, 14, 15)."""
+
+def bin_indices(
+    points: npt.ArrayLike, center: npt.ArrayLike, toward_in_world: npt.ArrayLike
+) -> npt.NDArray[np.int64]:
+    """The bin (0..15) of every point around the apple at `center`.
+
+    With d = p - center and u the horizontal unit vector from `center` toward `toward_in_world`
+    (the robot base), the azimuth phi of d's horizontal part is measured counter-clockwise about
+    world +z from u, in [0, 2 pi); sector s = floor(phi / 45 deg) in 0..7; bin = s when d.z >= 0,
+    s + 8 when d.z < 0. A point with no horizontal offset has phi = 0 (sector 0).
+
+    Parameters
+    ----------
+    points : (N, 3) array_like
+        Points in the world frame, metres.
+    center : (3,) array_like
+        The apple centre.
+    toward_in_world : (3,) array_like
+        The robot base; must not lie directly above or below `center`.
+
+    Returns
+    -------
+    (N,) int64 array
+
+    Raises
+    ------
+    NbvError
+        Non-finite coordinates, or `toward_in_world` directly above/below `center`.
+    """
+
+def bin_counts(
+    points: npt.ArrayLike, center: npt.ArrayLike, toward_in_world: npt.ArrayLike
+) -> npt.NDArray[np.int64]:
+    """The number of points in each of the 16 bins, a (16,) int64 array (see `bin_indices`)."""
+
+def bin_direction(
+    bin: int, center: npt.ArrayLike, toward_in_world: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """The centre direction of `bin` as a world unit vector (3,).
+
+    Azimuth (s + 0.5) * 45 deg from u (s = bin % 8), elevation +45 deg for bins 0..7 and
+    -45 deg for bins 8..15.
+    """
+
+def look_at(position: npt.ArrayLike, target: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """The (3, 3) `world_from_camera` rotation of a camera at `position` looking at `target`.
+
+    Camera frame (OpenCV optical): +z forward (the optical axis), +x right in the image, +y down.
+    Roll rule: x_cam = normalize(z_cam x world_up), so the image x axis is horizontal; when
+    |z_cam . world_up| > 1 - 1e-9 (looking straight up or down) x_cam = normalize(z_cam x world_x).
+    y_cam = z_cam x x_cam. The result is a proper rotation (det +1).
+
+    Raises
+    ------
+    NbvError
+        Non-finite coordinates, or `target` closer than 1e-9 m to `position`.
+    """
+
+def view_for_bin(
+    center: npt.ArrayLike,
+    bin: int,
+    *,
+    toward_in_world: npt.ArrayLike,
+    shoulder_in_world: npt.ArrayLike,
+    standoff_m: float | None = None,
+    reach_m: float = 0.8,
+    min_z_m: float = 0.2,
+) -> View:
+    """The view of `bin` of the apple at `center`, within the arm's reach.
+
+    The desired position is center + d * v (v = `bin_direction`, d = `standoff_m`, or when None
+    the distance from `center` to `toward_in_world`, the seed's rule). If it violates
+    z >= `min_z_m` or |position - shoulder_in_world| <= `reach_m`, the camera moves to the
+    farthest point along the ray center + t * v, t in (0, d], that satisfies both; if the ray
+    misses the feasible set, to the feasible point closest to the desired one. Both limits
+    always hold on the result, and `View.clamped` says whether it moved. The camera looks at
+    `center`; `View.apple` is -1.
+
+    Raises
+    ------
+    NbvError
+        Bad `bin`, non-finite vectors, `reach_m` or `standoff_m` not > 0, or
+        shoulder z + `reach_m` < `min_z_m` (no reachable position).
+    """
+
+@final
+class View:
+    """A camera pose for looking at one bin of one apple (immutable)."""
+
+    @property
+    def position(self) -> npt.NDArray[np.float64]:
+        """Camera position (3,), world frame, metres."""
+    @property
+    def target(self) -> npt.NDArray[np.float64]:
+        """The point looked at (3,): the apple centre."""
+    @property
+    def world_from_camera(self) -> npt.NDArray[np.float64]:
+        """Camera orientation (3, 3): columns are the camera's x (right), y (down), z (forward)."""
+    @property
+    def quaternion_xyzw(self) -> npt.NDArray[np.float64]:
+        """Camera orientation as a unit quaternion (4,) in (x, y, z, w) order."""
+    @property
+    def apple(self) -> int:
+        """The planner's apple id, or -1 for a view made by `view_for_bin` directly."""
+    @property
+    def bin(self) -> int:
+        """The bin (0..15) the view is for."""
+    @property
+    def clamped(self) -> bool:
+        """Whether a reachability clamp moved the position."""
+
+@final
+class NbvPlanner:
+    """Next-best-view planner holding apple identities and visited bins across calls.
+
+    Each `next_view` call matches the spheres to known apples (greedy by centre distance, which
+    must be below the known apple's radius; ties by sphere index then apple id; unmatched spheres
+    become new apples), counts each sphere's inlier points per bin, and returns the view of the
+    least-filled front-facing bin (`FRONT_BINS`) not yet visited, over all apples (ties by count,
+    then apple id, then bin), skipping bins with at least `min_points_per_bin` points. A view
+    whose line of sight from the camera to the bin's surface point passes through another apple
+    (or whose camera is inside its own apple) is skipped for this call only (not marked visited;
+    see `last_blocked`). The returned bin is marked visited. Apples not matched in a call keep
+    their last centre, radius and counts.
+
+    Parameters
+    ----------
+    toward_in_world : (3,) array_like, optional
+        The robot base, azimuth 0 of the bins; None means (0, 0, 0).
+    shoulder_in_world : (3,) array_like, optional
+        Centre of the reach ball; None means (0, 0, 0.1625) (UR5e shoulder over a base at 0).
+    reach_m : float
+        Camera positions are at most this far from the shoulder (default 0.8 m).
+    min_z_m : float
+        Camera positions are at least this high (default 0.2 m).
+    standoff_m : float or None
+        Camera distance from the apple centre; None: the distance to `toward_in_world`.
+    min_points_per_bin : int
+        A bin with at least this many points counts as seen (default 100).
+    """
+
+    def __init__(
+        self,
+        *,
+        toward_in_world: npt.ArrayLike | None = None,
+        shoulder_in_world: npt.ArrayLike | None = None,
+        reach_m: float = 0.8,
+        min_z_m: float = 0.2,
+        standoff_m: float | None = None,
+        min_points_per_bin: int = 100,
+    ) -> None: ...
+    def next_view(self, points: npt.ArrayLike, spheres: Sequence[Any]) -> View | None:
+        """The next view, or None when no candidate is left.
+
+        Parameters
+        ----------
+        points : (N, 3) array_like
+            The cloud the spheres were fitted to.
+        spheres : sequence
+            Objects with `.center` (3,), `.radius` (> 0) and `.inlier_indices` (rows of
+            `points`), such as `applenbv.Sphere`.
+
+        Returns
+        -------
+        View or None
+            None when every front-facing bin of every apple has at least `min_points_per_bin`
+            points or was visited, or every remaining candidate was blocked this call.
+
+        Raises
+        ------
+        NbvError
+            Non-finite points or centres, radius not > 0, inlier index out of range (the message
+            names `spheres[i]...` with the index i). A failed call changes nothing.
+        TypeError
+            A sphere without the three attributes.
+        """
+    def mark_visited(self, apple: int, bin: int) -> None:
+        """Marks `bin` of `apple` visited (e.g. because its view proved unreachable)."""
+    @property
+    def visited(self) -> list[tuple[int, int]]:
+        """The visited (apple, bin) pairs, sorted."""
+    @property
+    def last_blocked(self) -> list[tuple[int, int]]:
+        """(apple, bin) candidates the last `next_view` skipped for a blocked line of sight."""
+    @property
+    def last_assignment(self) -> npt.NDArray[np.int64]:
+        """The apple id of each sphere of the last `next_view` call."""
+    @property
+    def n_apples(self) -> int:
+        """Number of known apples."""
+    @property
+    def apple_centers(self) -> npt.NDArray[np.float64]:
+        """Latest centre of every known apple (A, 3), by id."""
+    @property
+    def apple_radii(self) -> npt.NDArray[np.float64]:
+        """Latest radius of every known apple (A,), by id."""
+    def bin_counts(self, apple: int) -> npt.NDArray[np.int64]:
+        """Per-bin point counts (16,) of `apple` from the last call that saw it."""
+    @property
+    def last_selection_ms(self) -> float:
+        """Wall time of the last `next_view` in milliseconds (measured in Rust)."""
+    @property
+    def min_points_per_bin(self) -> int:
+        """A bin with at least this many points counts as seen."""
+    def reset(self) -> None:
+        """Forgets every apple, count and visited bin (the settings stay)."""

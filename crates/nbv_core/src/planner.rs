@@ -14,8 +14,9 @@
 //!    id, then bin. The first candidate whose view has a clear line of sight is returned and
 //!    marked visited.
 //! 4. **Line of sight.** The segment from the camera position to the bin's surface point
-//!    `c + r·v` must not pass through another known apple's ball (parry ray casts against
-//!    [`Ball`]s), and the camera must not lie inside its own apple. A blocked candidate is skipped
+//!    `c + r·v` must not pass through the ball of another apple fitted in this call (parry ray
+//!    casts against [`Ball`]s; apples not fitted this call are not obstacles, since their fit is
+//!    the stale one), and the camera must not lie inside its own apple. A blocked candidate is skipped
 //!    for this call only — it is *not* marked visited, because the next fit may move the blocking
 //!    apple — and is listed in [`NbvPlanner::last_blocked`].
 //!
@@ -208,8 +209,8 @@ impl NbvPlanner {
             .collect()
     }
 
-    /// Whether the segment from `camera` to `surface` (on apple `id`) misses every other apple's
-    /// ball, and the camera is outside apple `id`.
+    /// Whether the segment from `camera` to `surface` (on apple `id`) misses the ball of every
+    /// other apple fitted in this call, and the camera is outside apple `id`.
     fn line_of_sight_clear(&self, id: usize, camera: &Point3<f64>, surface: &Point3<f64>) -> bool {
         let Some(own) = self.apples.get(id) else {
             return false;
@@ -218,7 +219,10 @@ impl NbvPlanner {
             return false;
         }
         let ray = Ray::new(*camera, surface - camera);
-        self.apples.iter().enumerate().all(|(other, apple)| {
+        self.last_assignment.iter().all(|&other| {
+            let Some(apple) = self.apples.get(other) else {
+                return true;
+            };
             if other == id {
                 return true;
             }
