@@ -148,7 +148,7 @@ class NbvPlanner:
     least-filled front-facing bin (`FRONT_BINS`) not yet visited, over all apples (ties by count,
     then apple id, then bin), skipping bins with at least `min_points_per_bin` points. A view
     whose line of sight from the camera to the bin's surface point passes through another apple
-    (or whose camera is inside its own apple) is skipped for this call only (not marked visited;
+    fitted in this call (or whose camera is inside its own apple) is skipped for this call only (not marked visited;
     see `last_blocked`). The returned bin is marked visited. Apples not matched in a call keep
     their last centre, radius and counts.
 

@@ -37,6 +37,10 @@ use crate::error::{check_finite3, check_positive};
 use crate::views::{view_for_bin, ReachLimits, View, ViewSettings};
 use crate::{NbvError, Result};
 
+/// Sphere centres and radii beyond this (metres) are rejected: no orchard is that large, and
+/// view geometry on such values would overflow.
+pub const MAX_COORDINATE_M: f64 = 1e6;
+
 /// The planner's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerConfig {
@@ -101,7 +105,8 @@ impl NbvPlanner {
     /// # Errors
     /// [`NbvError::InvalidArgument`] naming `points` (a non-finite point) or
     /// `spheres[i].center` / `spheres[i].radius` / `spheres[i].inlier_indices` (non-finite centre,
-    /// radius not > 0, index outside `0..len(points)`), with `i` given in the message.
+    /// radius not > 0, centre or radius beyond [`MAX_COORDINATE_M`], index outside
+    /// `0..len(points)`), with `i` given in the message.
     pub fn next_view(
         &mut self,
         points: &[Point3<f64>],
@@ -362,6 +367,25 @@ fn validate(points: &[Point3<f64>], spheres: &[SphereObservation<'_>]) -> Result
             .map_err(|e| NbvError::invalid("spheres[i].center", format!("(i = {i}): {e}")))?;
         check_positive("spheres[i].radius", sphere.radius)
             .map_err(|e| NbvError::invalid("spheres[i].radius", format!("(i = {i}): {e}")))?;
+        if sphere.center.iter().any(|v| v.abs() > MAX_COORDINATE_M) {
+            return Err(NbvError::invalid(
+                "spheres[i].center",
+                format!(
+                    "(i = {i}) must be within {MAX_COORDINATE_M} m of the origin on every axis, \
+                     got {:?}",
+                    sphere.center
+                ),
+            ));
+        }
+        if sphere.radius > MAX_COORDINATE_M {
+            return Err(NbvError::invalid(
+                "spheres[i].radius",
+                format!(
+                    "(i = {i}) must be at most {MAX_COORDINATE_M} m, got {}",
+                    sphere.radius
+                ),
+            ));
+        }
         let n = points.len();
         if let Some(&bad) = sphere
             .inlier_indices

@@ -295,7 +295,8 @@ impl View {
 ///
 /// # Errors
 /// [`NbvError::InvalidArgument`] naming `center`, `toward_in_world` or `bin` as in
-/// [`BinFrame::new`] and [`BinFrame::direction`], and naming `reach_m` in the degenerate case
+/// [`BinFrame::new`] and [`BinFrame::direction`], naming `center` when its coordinates are so
+/// large that the position overflows, and naming `reach_m` in the degenerate case
 /// where the only reachable position is the apple centre itself.
 pub fn view_for_bin(center: [f64; 3], bin: usize, settings: &ViewSettings) -> Result<View> {
     let frame = BinFrame::new(center, settings.toward_in_world)?;
@@ -306,6 +307,12 @@ pub fn view_for_bin(center: [f64; 3], bin: usize, settings: &ViewSettings) -> Re
         None => (Point3::from(settings.toward_in_world) - c).norm(),
     };
     let (position, clamped) = settings.limits.clamp(&c, &direction, standoff);
+    if !position.iter().all(|v| v.is_finite()) {
+        return Err(NbvError::invalid(
+            "center",
+            format!("is too far away to compute a view (coordinates overflow), got {center:?}"),
+        ));
+    }
     let forward = c - position;
     let distance = forward.norm();
     if distance.is_nan() || distance < MIN_VIEW_DISTANCE_M {

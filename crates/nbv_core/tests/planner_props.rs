@@ -1,6 +1,7 @@
 //! Properties of the next-best-view planner: visited bins, the stopping rule, determinism,
 //! identity matching across calls and line-of-sight skipping.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a panic is the failure report
+#![allow(clippy::float_cmp)] // exact copies (latest fit wins, unclamped positions) are compared exactly
 
 use std::collections::BTreeSet;
 

@@ -1,5 +1,6 @@
 //! Properties of look-at rotations and clamped views.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests: a panic is the failure report
+#![allow(clippy::float_cmp)] // exact copies (latest fit wins, unclamped positions) are compared exactly
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use nbv_core::bins::BinFrame;
