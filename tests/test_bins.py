@@ -21,7 +21,8 @@ def reference_bins(points: np.ndarray, center: np.ndarray, toward: np.ndarray) -
     u_angle = math.atan2(toward[1] - center[1], toward[0] - center[0])
     phi = np.mod(np.arctan2(d[:, 1], d[:, 0]) - u_angle, 2 * np.pi)
     sector = np.minimum(np.floor(phi / (np.pi / 4)).astype(np.int64), 7)
-    return np.where(d[:, 2] >= 0, sector, sector + 8)
+    bins: np.ndarray = np.where(d[:, 2] >= 0, sector, sector + 8)
+    return bins
 
 
 def test_bins_match_the_definition_on_random_points() -> None:
@@ -41,9 +42,11 @@ def test_bins_match_the_definition_on_random_points() -> None:
 def test_bin_zero_faces_the_base_and_sectors_turn_counter_clockwise() -> None:
     """From an apple on +x, the base is at -x: bin 0 is just counter-clockwise of -x."""
     c = np.array([1.0, 0.0, 0.5])
-    ccw_of_base = c + [-0.05, -0.005, 0.01]  # azimuth slightly past 0 (ccw about +z from -x is -y)
-    cw_of_base = c + [-0.05, 0.005, 0.01]
-    below = c + [-0.05, -0.005, -0.01]
+    ccw_of_base = c + np.array(
+        [-0.05, -0.005, 0.01]
+    )  # azimuth slightly past 0 (ccw about +z from -x is -y)
+    cw_of_base = c + np.array([-0.05, 0.005, 0.01])
+    below = c + np.array([-0.05, -0.005, -0.01])
     np.testing.assert_array_equal(
         bin_indices(np.array([ccw_of_base, cw_of_base, below]), c, BASE), [0, 7, 8]
     )
@@ -73,7 +76,11 @@ def test_empty_points_give_empty_results() -> None:
         (lambda: bin_indices(np.zeros((4, 2)), CENTER, BASE), ValueError, "points must have shape"),
         (lambda: bin_indices(np.zeros((4, 3)), [0, 0], BASE), ValueError, "center must have shape"),
         (lambda: bin_indices(np.zeros((4, 3)), [np.nan, 0, 0], BASE), NbvError, "center"),
-        (lambda: bin_indices(np.zeros((4, 3)), CENTER, CENTER + [0, 0, 1]), NbvError, "toward"),
+        (
+            lambda: bin_indices(np.zeros((4, 3)), CENTER, CENTER + np.array([0.0, 0.0, 1.0])),
+            NbvError,
+            "toward",
+        ),
         (lambda: bin_indices([[0.0, np.inf, 0.0]], CENTER, BASE), NbvError, "points"),
         (lambda: bin_indices(np.array([["a", "b", "c"]]), CENTER, BASE), TypeError, "points"),
         (lambda: bin_direction(16, CENTER, BASE), NbvError, "bin must be a bin index"),

@@ -40,7 +40,8 @@ def surface_points(center: np.ndarray, radius: float, b: int, n: int, seed: int)
     dirs = v + rng.normal(scale=0.08, size=(n, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     pts = center + radius * dirs
-    return pts[bin_indices(pts, center, BASE) == b]
+    inside: np.ndarray = pts[bin_indices(pts, center, BASE) == b]
+    return inside
 
 
 class SyntheticMap:
@@ -98,8 +99,10 @@ def test_planning_loop_runs_until_every_front_bin_is_full_or_visited() -> None:
     for a in range(len(SEED_APPLES)):
         counts = planner.bin_counts(a)
         for b in FRONT_BINS:
-            assert counts[b] >= planner.min_points_per_bin or (a, b) in visited or (
-                (a, b) in planner.last_blocked
+            assert (
+                counts[b] >= planner.min_points_per_bin
+                or (a, b) in visited
+                or ((a, b) in planner.last_blocked)
             )
     assert planner.last_selection_ms >= 0.0
 
@@ -148,7 +151,7 @@ def test_empty_input_gives_none() -> None:
 
 def test_constructor_is_keyword_only_and_checks_its_arguments() -> None:
     with pytest.raises(TypeError):
-        NbvPlanner((0, 0, 0))  # type: ignore[misc]
+        NbvPlanner((0, 0, 0))  # type: ignore[call-arg]
     with pytest.raises(NbvError, match="reach_m"):
         NbvPlanner(reach_m=-1.0)
     with pytest.raises(NbvError, match="standoff_m"):
@@ -200,7 +203,7 @@ def test_bad_spheres_are_named_and_change_nothing(
 def test_bad_apple_and_bin_ids_are_named() -> None:
     planner = NbvPlanner()
     planner.next_view(POINTS, [FakeSphere(SEED_APPLES[0], 0.05)])
-    with pytest.raises(NbvError, match="apple must be a known apple id in 0..1, got 3"):
+    with pytest.raises(NbvError, match=r"apple must be a known apple id in 0\.\.1, got 3"):
         planner.mark_visited(3, 0)
     with pytest.raises(NbvError, match="bin must be a bin index"):
         planner.mark_visited(0, 16)

@@ -48,7 +48,9 @@ def test_look_at_uses_the_optical_frame() -> None:
 
 
 @given(vec3, vec3)
-def test_look_at_points_at_the_target_with_a_horizontal_image_x(p: np.ndarray, t: np.ndarray) -> None:
+def test_look_at_points_at_the_target_with_a_horizontal_image_x(
+    p: np.ndarray, t: np.ndarray
+) -> None:
     assume(np.linalg.norm(t - p) > 1e-3)
     m = look_at(p, t)
     assert_rotation(m)
@@ -165,7 +167,9 @@ def test_view_is_frozen_and_readable() -> None:
         ({"toward_in_world": [0.8, -0.0749, 3.0]}, NbvError, "toward_in_world must not lie"),
     ],
 )
-def test_bad_view_arguments_are_named(kwargs: dict[str, object], exc: type[Exception], words: str) -> None:
+def test_bad_view_arguments_are_named(
+    kwargs: dict[str, object], exc: type[Exception], words: str
+) -> None:
     args: dict[str, object] = {"toward_in_world": BASE, "shoulder_in_world": SHOULDER}
     args.update(kwargs)
     with pytest.raises(exc, match=words):
@@ -173,7 +177,7 @@ def test_bad_view_arguments_are_named(kwargs: dict[str, object], exc: type[Excep
 
 
 def test_bin_out_of_range_and_keyword_only_arguments() -> None:
-    with pytest.raises(NbvError, match="bin must be a bin index in 0..=15, got 16"):
+    with pytest.raises(NbvError, match=r"bin must be a bin index in 0\.\.=15, got 16"):
         view_for_bin(SEED_APPLES[0], 16, toward_in_world=BASE, shoulder_in_world=SHOULDER)
     with pytest.raises(TypeError):
-        view_for_bin(SEED_APPLES[0], 0, BASE, SHOULDER)  # type: ignore[misc]
+        view_for_bin(SEED_APPLES[0], 0, BASE, SHOULDER)  # type: ignore[call-arg]

@@ -148,9 +148,9 @@ class NbvPlanner:
     least-filled front-facing bin (`FRONT_BINS`) not yet visited, over all apples (ties by count,
     then apple id, then bin), skipping bins with at least `min_points_per_bin` points. A view
     whose line of sight from the camera to the bin's surface point passes through another apple
-    fitted in this call (or whose camera is inside its own apple) is skipped for this call only (not marked visited;
-    see `last_blocked`). The returned bin is marked visited. Apples not matched in a call keep
-    their last centre, radius and counts.
+    fitted in this call (or whose camera is inside its own apple) is skipped for this call only
+    (not marked visited; see `last_blocked`). The returned bin is marked visited. Apples not
+    matched in a call keep their last centre, radius and counts.
 
     Parameters
     ----------
@@ -168,8 +168,8 @@ class NbvPlanner:
         A bin with at least this many points counts as seen (default 100).
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
         toward_in_world: npt.ArrayLike | None = None,
         shoulder_in_world: npt.ArrayLike | None = None,
@@ -177,7 +177,7 @@ class NbvPlanner:
         min_z_m: float = 0.2,
         standoff_m: float | None = None,
         min_points_per_bin: int = 100,
-    ) -> None: ...
+    ) -> NbvPlanner: ...
     def next_view(self, points: npt.ArrayLike, spheres: Sequence[Any]) -> View | None:
         """The next view, or None when no candidate is left.
 
