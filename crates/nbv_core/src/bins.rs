@@ -122,10 +122,14 @@ impl BinFrame {
 
     /// The bin (0..16) of a finite `point`; a non-finite point gets a meaningless bin, so check
     /// the input first (as [`bin_indices`] does).
+    ///
+    /// The sector is found by exact comparisons of `a = d · u` and `b = d · w` (the octant of
+    /// `(a, b)`), which gives `⌊φ / 45°⌋` for `φ = atan2(b, a)` without calling `atan2`; on a
+    /// sector boundary the point goes to the sector that starts there, as `⌊·⌋` says.
     pub fn bin_of(&self, point: &Point3<f64>) -> usize {
-        let phi = self.azimuth(point);
-        let sector = ((phi / FRAC_PI_4).floor() as usize).min(N_SECTORS - 1);
-        if point.z - self.center.z >= 0.0 {
+        let d = point - self.center;
+        let sector = sector_of(d.dot(&self.u), d.dot(&self.w));
+        if d.z >= 0.0 {
             sector
         } else {
             sector + N_SECTORS
@@ -167,6 +171,28 @@ impl BinFrame {
         }
         Ok(())
     }
+}
+
+/// `⌊atan2(b, a) / 45°⌋` with the angle wrapped into `[0, 2π)`, by comparisons; `(0, 0)` → 0.
+fn sector_of(a: f64, b: f64) -> usize {
+    if a == 0.0 && b == 0.0 {
+        return 0;
+    }
+    // Fold the lower half-plane (φ ∈ [π, 2π)) onto the upper one by a half turn.
+    let (a, b, first) = if b > 0.0 || (b == 0.0 && a > 0.0) {
+        (a, b, 0)
+    } else {
+        (-a, -b, 4)
+    };
+    // Now φ ∈ [0, π): 0 below the diagonal b = a, 1 up to the +b axis, 2 up to b = -a, then 3.
+    let within = if a > 0.0 {
+        usize::from(b >= a)
+    } else if b > -a {
+        2
+    } else {
+        3
+    };
+    first + within
 }
 
 fn check_point(name: &'static str, row: usize, point: &Point3<f64>) -> Result<()> {
@@ -257,6 +283,34 @@ mod tests {
         assert_eq!(bin(1.0, -0.1, 0.5), 7);
         assert_eq!(bin(1.0, -0.1, -0.5), 15);
         assert_eq!(bin(1.0, 0.1, -0.5), 8);
+    }
+
+    #[test]
+    fn octant_comparisons_agree_with_atan2_on_and_off_the_boundaries() {
+        for k in 0..720 {
+            let angle = f64::from(k) * TAU / 720.0;
+            for r in [1e-6, 0.03, 7.0] {
+                let (a, b) = (r * angle.cos(), r * angle.sin());
+                let phi = b.atan2(a).rem_euclid(TAU);
+                let expected = ((phi / FRAC_PI_4).floor() as usize).min(7);
+                // Exactly on a boundary, rounding of cos/sin may put the point on either side.
+                let on_boundary = k % 90 == 0;
+                if !on_boundary {
+                    assert_eq!(sector_of(a, b), expected, "angle {angle}");
+                }
+            }
+        }
+        // Exact boundaries: the sector that starts there.
+        assert_eq!(sector_of(1.0, 0.0), 0);
+        assert_eq!(sector_of(1.0, 1.0), 1);
+        assert_eq!(sector_of(0.0, 1.0), 2);
+        assert_eq!(sector_of(-1.0, 1.0), 3);
+        assert_eq!(sector_of(-1.0, 0.0), 4);
+        assert_eq!(sector_of(-1.0, -1.0), 5);
+        assert_eq!(sector_of(0.0, -1.0), 6);
+        assert_eq!(sector_of(1.0, -1.0), 7);
+        assert_eq!(sector_of(1.0, -0.0), 0);
+        assert_eq!(sector_of(1.0, -1e-300), 7);
     }
 
     #[test]
