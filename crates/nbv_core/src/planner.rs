@@ -70,6 +70,20 @@ struct Apple {
 }
 
 /// Holds apple identities, their bin counts and the visited bins across calls (module docs).
+///
+/// ```
+/// use nbv_core::planner::{NbvPlanner, PlannerConfig, SphereObservation};
+///
+/// let config = PlannerConfig::new([0.0; 3], [0.0, 0.0, 0.1625], 0.8, 0.2, None, 100)?;
+/// let mut planner = NbvPlanner::new(config);
+/// let apple = SphereObservation { center: [0.8, -0.07, 0.6], radius: 0.05, inlier_indices: &[] };
+/// // No points yet: every front bin is empty, bin 0 of apple 0 comes first.
+/// let view = planner.next_view(&[], &[apple])?.expect("a view");
+/// assert_eq!((view.apple, view.bin), (Some(0), 0));
+/// assert!(view.position.z >= 0.2);
+/// assert_eq!(planner.visited(), vec![(0, 0)]);
+/// # Ok::<(), nbv_core::NbvError>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct NbvPlanner {
     config: PlannerConfig,
