@@ -1,0 +1,341 @@
+"""The condition grid of an experiment: scenes, planners, views, leaf densities and seeds.
+
+Paired design
+    Every planner runs on every (scene, leaf density, seed) cell of the grid, with the same seed,
+    so that two planners can be compared trial by trial (a paired test on the same scenes).
+
+Runs and trials
+    A *trial* is one condition ``(planner, views, scene, leaf_density, seed)`` and is one row of
+    ``trials.csv``. A *run* is one episode that serves all the trials of a cell at once: it is
+    executed with ``max(views)`` moves and the metrics are evaluated after every move (the
+    episode's state after ``k`` reached moves does not depend on how many moves are allowed
+    after them, so the prefix of a longer episode *is* the shorter episode, bit for bit; see
+    :mod:`applenbv.experiment.runner`). So ``--views 2,3`` costs one episode per cell, not two.
+
+Scenes (``--scenes``, comma separated)
+    ``seed``                  the built-in seed scene;
+    ``generated:N``           the generated canopy of seed ``N``;
+    ``generated:A-B``         ``generated:A`` ... ``generated:B`` (inclusive);
+    ``path/to/scene.toml``    a scene file.
+
+Leaf density
+    A generated scene ``generated:N`` under density ``d`` is
+    ``generate_scene(N, leaf_density=d)`` (the apples do not depend on ``d``: the generator draws
+    the apples first). Any other scene (``seed``, files) keeps its own occluders and has no
+    density to vary: it runs only in the cells with density 0, and is left out of the others
+    (:meth:`ExperimentSpec.runs` says so through :meth:`ExperimentSpec.skipped`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = [
+    "ExperimentSpec",
+    "RunSpec",
+    "TrialKey",
+    "parse_floats",
+    "parse_ints",
+    "parse_scenes",
+]
+
+#: ``(planner, views, scene, leaf_density, seed)``: the identity of a trial (a ``trials.csv`` row).
+TrialKey = tuple[str, int, str, float, int]
+
+_GENERATED = re.compile(r"^generated:(\d+)(?:-(\d+))?$")
+#: Largest leaf density the generator accepts.
+MAX_LEAF_DENSITY = 3.0
+#: Largest number of scenes one ``generated:A-B`` range may expand to.
+MAX_RANGE = 100_000
+
+
+def parse_scenes(text: str) -> tuple[str, ...]:
+    """Expand a comma-separated scene list into scene specs.
+
+    Parameters
+    ----------
+    text : str
+        For example ``"seed,generated:0-29,my_tree.toml"``.
+
+    Returns
+    -------
+    tuple of str
+        One spec per scene (``"seed"``, ``"generated:N"`` or a path), duplicates removed, in
+        the order given.
+
+    Raises
+    ------
+    ValueError
+        If the list is empty, a ``generated:`` item is malformed or its range is reversed, or a
+        file does not exist.
+    """
+    specs: list[str] = []
+    items = [item.strip() for item in text.split(",")]
+    if not text.strip() or any(not item for item in items):
+        raise ValueError(
+            f"scenes: expected a comma-separated list of seed, generated:N, generated:A-B or "
+            f"FILE.toml, got {text!r}"
+        )
+    for item in items:
+        if item == "seed":
+            specs.append(item)
+            continue
+        if item.startswith("generated:"):
+            match = _GENERATED.match(item)
+            if match is None:
+                raise ValueError(
+                    f"scenes: {item!r} is not generated:N or generated:A-B with integers A <= B"
+                )
+            first = int(match.group(1))
+            last = int(match.group(2)) if match.group(2) is not None else first
+            if last < first or last - first >= MAX_RANGE:
+                raise ValueError(
+                    f"scenes: {item!r} needs A <= B and at most {MAX_RANGE} scenes in the range"
+                )
+            specs.extend(f"generated:{n}" for n in range(first, last + 1))
+            continue
+        if not Path(item).is_file():
+            raise ValueError(
+                f"scenes: {item!r} is not 'seed', not 'generated:N[-M]' and no such file"
+            )
+        specs.append(item)
+    return tuple(dict.fromkeys(specs))
+
+
+def parse_ints(text: str, name: str, *, minimum: int = 0) -> tuple[int, ...]:
+    """Parse a comma-separated list of integers ``>= minimum`` (sorted, duplicates removed).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the bad item.
+    """
+    values: list[int] = []
+    for item in text.split(","):
+        try:
+            value = int(item.strip())
+        except ValueError:
+            raise ValueError(
+                f"{name}: expected comma-separated integers >= {minimum}, got {item.strip()!r}"
+            ) from None
+        if value < minimum:
+            raise ValueError(f"{name}: expected comma-separated integers >= {minimum}, got {value}")
+        values.append(value)
+    return tuple(sorted(set(values)))
+
+
+def parse_floats(text: str, name: str) -> tuple[float, ...]:
+    """Parse a comma-separated list of finite non-negative numbers (sorted, no duplicates).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the bad item.
+    """
+    values: list[float] = []
+    for item in text.split(","):
+        try:
+            value = float(item.strip())
+        except ValueError:
+            raise ValueError(
+                f"{name}: expected comma-separated non-negative numbers, got {item.strip()!r}"
+            ) from None
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(
+                f"{name}: expected comma-separated non-negative numbers, got {item.strip()!r}"
+            )
+        values.append(value)
+    return tuple(sorted(set(values)))
+
+
+def is_generated(scene: str) -> bool:
+    """Whether a scene spec is ``generated:N`` (the only kind whose leaf density can vary)."""
+    return _GENERATED.match(scene) is not None and "-" not in scene
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One episode of a sweep; it yields the trials of ``views`` for one grid cell.
+
+    Attributes
+    ----------
+    planner : str
+        Planner name.
+    scene : str
+        Scene spec (``seed``, ``generated:N`` or a path).
+    leaf_density : float
+        Leaf density of a generated scene (0 for the others).
+    seed : int
+        Seed of the world, the planner and the fitter (the same for every planner: paired).
+    views : tuple of int
+        The view counts whose trials this run yields (sorted); it runs ``max(views)`` moves.
+    image_size : tuple of int or None
+        ``(width, height)`` of the rendered images, or ``None`` for the scene's camera.
+    voxel_size_m : float
+        Map voxel size (m).
+    control_seed : int
+        Seed of the control scan (the coverage reference), shared by all seeds of a scene.
+    use_control : bool
+        Whether to compute the control reference (the coverage metrics need it).
+    cache_dir : str or None
+        Control cache directory (``None``: the default of :mod:`applenbv.control`).
+    """
+
+    planner: str
+    scene: str
+    leaf_density: float
+    seed: int
+    views: tuple[int, ...]
+    image_size: tuple[int, int] | None = None
+    voxel_size_m: float = 0.01
+    control_seed: int = 0
+    use_control: bool = True
+    cache_dir: str | None = None
+
+    @property
+    def max_views(self) -> int:
+        """Moves the episode is allowed to make."""
+        return max(self.views)
+
+    def trial_keys(self) -> list[TrialKey]:
+        """The keys of the trials this run yields."""
+        return [(self.planner, v, self.scene, self.leaf_density, self.seed) for v in self.views]
+
+    @property
+    def cell(self) -> tuple[str, float, int]:
+        """``(scene, leaf_density, seed)``: the cell shared by every planner of the pairing."""
+        return (self.scene, self.leaf_density, self.seed)
+
+    @property
+    def label(self) -> str:
+        """A short human label (progress bar, error messages)."""
+        return f"{self.planner} {self.scene} d={self.leaf_density:g} seed={self.seed}"
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """The grid of a sweep.
+
+    Attributes
+    ----------
+    scenes : tuple of str
+        Scene specs (see :func:`parse_scenes`).
+    planners : tuple of str
+        Planner names (registered in :mod:`applenbv.planners`).
+    views : tuple of int
+        Moves after the start scan at which trials are reported (>= 0).
+    leaf_densities : tuple of float
+        Leaf densities of the generated scenes (default ``(0.0,)``).
+    seed : int
+        Base seed (default 0); repeat ``i`` uses ``seed + i``.
+    repeats : int
+        Seeds per cell (default 1).
+    image_size : tuple of int or None
+        ``(width, height)`` rendered instead of the scene camera's size (same FOV), or ``None``.
+    voxel_size_m : float
+        Map voxel size (m), default 0.01.
+    use_control : bool
+        Compute the control references (default True; the coverage metrics need them).
+    cache_dir : str or None
+        Control cache directory (``None``: ``$APPLENBV_CACHE_DIR`` or ``~/.cache/applenbv``).
+    """
+
+    scenes: tuple[str, ...]
+    planners: tuple[str, ...]
+    views: tuple[int, ...]
+    leaf_densities: tuple[float, ...] = (0.0,)
+    seed: int = 0
+    repeats: int = 1
+    image_size: tuple[int, int] | None = None
+    voxel_size_m: float = 0.01
+    use_control: bool = True
+    cache_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        """Check the grid."""
+        from applenbv.planners import planner_names
+
+        if not self.scenes:
+            raise ValueError("scenes: at least one scene is needed")
+        if not self.planners:
+            raise ValueError("planners: at least one planner is needed")
+        known = planner_names()
+        for name in self.planners:
+            if name not in known:
+                raise ValueError(f"planners: unknown planner {name!r}; known: {', '.join(known)}")
+        if len(set(self.planners)) != len(self.planners):
+            raise ValueError(f"planners: duplicates in {self.planners}")
+        if not self.views or any(isinstance(v, bool) or v < 0 for v in self.views):
+            raise ValueError(f"views: expected one or more integers >= 0, got {self.views}")
+        if not self.leaf_densities or any(
+            not (math.isfinite(d) and 0.0 <= d <= MAX_LEAF_DENSITY) for d in self.leaf_densities
+        ):
+            raise ValueError(
+                f"leaf_densities: expected numbers in [0, {MAX_LEAF_DENSITY:g}], "
+                f"got {self.leaf_densities}"
+            )
+        if isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed: expected an integer >= 0, got {self.seed}")
+        if self.repeats < 1:
+            raise ValueError(f"repeats: expected an integer >= 1, got {self.repeats}")
+        if self.image_size is not None and (len(self.image_size) != 2 or min(self.image_size) < 8):
+            raise ValueError(f"image_size: expected (width, height) >= 8, got {self.image_size}")
+        if not (math.isfinite(self.voxel_size_m) and self.voxel_size_m > 0.0):
+            raise ValueError(f"voxel_size_m: expected a positive number, got {self.voxel_size_m}")
+        object.__setattr__(self, "views", tuple(sorted(set(self.views))))
+        object.__setattr__(self, "leaf_densities", tuple(sorted(set(self.leaf_densities))))
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        """The seeds of the cells: ``seed .. seed + repeats - 1``."""
+        return tuple(range(self.seed, self.seed + self.repeats))
+
+    def cells(self) -> list[tuple[str, float, int]]:
+        """Every ``(scene, leaf_density, seed)`` cell that is run (see the module docstring)."""
+        out: list[tuple[str, float, int]] = []
+        for scene in self.scenes:
+            for density in self.leaf_densities:
+                if density != 0.0 and not is_generated(scene):
+                    continue
+                out.extend((scene, density, seed) for seed in self.seeds)
+        return out
+
+    def skipped(self) -> list[tuple[str, float]]:
+        """``(scene, leaf_density)`` pairs left out because the scene is not generated."""
+        return [
+            (scene, density)
+            for scene in self.scenes
+            for density in self.leaf_densities
+            if density != 0.0 and not is_generated(scene)
+        ]
+
+    def runs(self) -> list[RunSpec]:
+        """One run per planner and cell, cell-major so that pairs finish close together."""
+        return [
+            RunSpec(
+                planner=planner,
+                scene=scene,
+                leaf_density=density,
+                seed=seed,
+                views=self.views,
+                image_size=self.image_size,
+                voxel_size_m=self.voxel_size_m,
+                control_seed=self.seed,
+                use_control=self.use_control,
+                cache_dir=self.cache_dir,
+            )
+            for scene, density, seed in self.cells()
+            for planner in self.planners
+        ]
+
+    def settings(self) -> dict[str, object]:
+        """The settings a resumed sweep must share with the one it resumes (not the grid)."""
+        return {
+            "image_size": None if self.image_size is None else list(self.image_size),
+            "voxel_size_m": self.voxel_size_m,
+            "use_control": self.use_control,
+            "control_seed": self.seed,
+        }
