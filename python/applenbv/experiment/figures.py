@@ -135,6 +135,8 @@ def _strip_box(
 
 
 def _curves_figure(path: Path, curve_rows: Rows, *, seed: int) -> None:
+    from matplotlib.ticker import MaxNLocator
+
     metrics = ("coverage_vs_control_mean", "surface_coverage_mean")
     rows = _ok(curve_rows)
     planners = planner_order(r["planner"] for r in rows)
@@ -162,6 +164,7 @@ def _curves_figure(path: Path, curve_rows: Rows, *, seed: int) -> None:
                     alpha=0.2,
                 )
             ax.grid(alpha=0.3)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             if i == 0:
                 ax.set_title(f"leaf density {density:g}", fontsize=9)
             if i == len(metrics) - 1:
