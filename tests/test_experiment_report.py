@@ -16,6 +16,10 @@ from applenbv.experiment.stats import summarize
 from chromium_page import chromium_path, load_page
 from experiment_synthetic import write_synthetic_sweep
 
+needs_chromium = pytest.mark.skipif(
+    chromium_path() is None, reason="needs Debian's chromium (apt-get install chromium)"
+)
+
 EXPECTED_FIGURES = {
     "center_error",
     "center_error_no_outliers",
@@ -51,7 +55,8 @@ def test_figures_are_written_and_not_blank(tmp_path: Path) -> None:
 
     for figure in figures:
         pixels = np.asarray(imread(figure.path))
-        assert pixels.shape[0] > 200 and pixels.shape[1] > 300, figure.name
+        assert pixels.shape[0] > 200, figure.name
+        assert pixels.shape[1] > 300, figure.name
         assert len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 20, figure.name
 
 
@@ -66,7 +71,8 @@ def test_report_is_self_contained_and_has_the_numbers(tmp_path: Path) -> None:
     for source in sources:
         assert source.startswith("data:image/png;base64,")
         shape = _png_shape(base64.b64decode(source.split(",", 1)[1]))
-        assert shape[0] > 0 and shape[1] > 0
+        assert shape[0] > 0
+        assert shape[1] > 0
     assert not re.search(r"(src|href)=['\"](http|//|file:)", text)
     assert "<script" not in text
     assert "applenbv experiment --scenes generated:0-11 --out synthetic" in text
@@ -77,7 +83,8 @@ def test_report_is_self_contained_and_has_the_numbers(tmp_path: Path) -> None:
     )
     assert f"<td>{nbv.mean:.3f}</td>" in text
     assert "RuntimeError: synthetic failure &lt;b&gt;not bold&lt;/b&gt;" in text
-    assert "nbv vs random-view" in text and "nbv vs random" in text
+    assert "nbv vs random-view" in text
+    assert "nbv vs random" in text
     assert text.count("class='met'") >= 3
 
 
@@ -94,7 +101,8 @@ def test_report_opens_in_headless_chromium_without_errors(tmp_path: Path) -> Non
     assert page.console_errors == []
     assert len(page.images) == len(EXPECTED_FIGURES) + 2
     for image in page.images:
-        assert image["complete"] and image["naturalWidth"] > 0, image
+        assert image["complete"], image
+        assert image["naturalWidth"] > 0, image
 
 
 @pytest.mark.slow

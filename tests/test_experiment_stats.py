@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -154,7 +155,7 @@ def test_curves_rise_with_views_in_the_synthetic_sweep() -> None:
     points = [p for p in curves(data["curves"], "coverage_vs_control_mean") if p.planner == "nbv"]
     zero = [p for p in points if p.leaf_density == 0.0]
     assert [p.views for p in zero] == [0, 1, 2, 3]
-    assert all(a.mean < b.mean for a, b in zip(zero, zero[1:], strict=False))
+    assert all(a.mean < b.mean for a, b in itertools.pairwise(zero))
 
 
 def test_target_checks_report_met_and_missed() -> None:

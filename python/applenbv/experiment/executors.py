@@ -164,7 +164,7 @@ class RayExecutor:
 
     def __init__(self, address: str | None = "auto") -> None:
         try:
-            import ray
+            import ray  # type: ignore[import-not-found,unused-ignore]
         except ImportError:
             raise ValueError(
                 "--ray needs Ray: pip install 'applenbv[ray]' (or pip install 'ray>=2.9')"
