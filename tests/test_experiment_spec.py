@@ -1,0 +1,187 @@
+"""The experiment grid, its command line and the CSV plumbing (no simulator)."""
+
+from __future__ import annotations
+
+import argparse
+import io
+from pathlib import Path
+
+import pytest
+
+from applenbv.experiment.cli import add_experiment_parser, spec_from_args
+from applenbv.experiment.progress import Progress, format_duration
+from applenbv.experiment.runner import (
+    TRIAL_COLUMNS,
+    append_rows,
+    format_value,
+    read_rows,
+    write_rows,
+)
+from applenbv.experiment.spec import ExperimentSpec, parse_floats, parse_ints, parse_scenes
+
+
+def test_parse_scenes_expands_ranges_keeps_order_and_drops_duplicates(tmp_path: Path) -> None:
+    """``generated:A-B`` is inclusive; a file path is kept; repeats appear once."""
+    scene = tmp_path / "tree.toml"
+    scene.write_text('name = "t"\n', encoding="utf-8")
+    specs = parse_scenes(f"seed, generated:2-4,{scene},generated:3")
+    assert specs == ("seed", "generated:2", "generated:3", "generated:4", str(scene))
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("", "comma-separated"),
+        ("seed,,generated:1", "comma-separated"),
+        ("generated:5-2", "A <= B"),
+        ("generated:x", "not generated:N"),
+        ("nowhere.toml", "no such file"),
+    ],
+)
+def test_parse_scenes_rejects_bad_items(text: str, fragment: str) -> None:
+    """Each malformed scene list is a ValueError that names the problem."""
+    with pytest.raises(ValueError, match=fragment):
+        parse_scenes(text)
+
+
+def test_number_lists() -> None:
+    """Lists are sorted and unique; bad items are named in the error."""
+    assert parse_ints("3,2,3", "views") == (2, 3)
+    assert parse_floats("0.3,0,0.15", "leaf-density") == (0.0, 0.15, 0.3)
+    with pytest.raises(ValueError, match=r"views: .* got 'two'"):
+        parse_ints("1,two", "views")
+    with pytest.raises(ValueError, match=r"views: .* got -1"):
+        parse_ints("-1", "views")
+    with pytest.raises(ValueError, match=r"leaf-density: .* got 'nan'"):
+        parse_floats("nan", "leaf-density")
+
+
+def test_paired_design_every_planner_on_every_cell_with_the_same_seed() -> None:
+    """Every (scene, density, seed) cell has one run per planner with identical seeds; the
+    seed scene is only run at density 0 and the skipped pairs are listed."""
+    spec = ExperimentSpec(
+        scenes=("seed", "generated:0", "generated:1"),
+        planners=("nbv", "random", "random-view"),
+        views=(3, 2),
+        leaf_densities=(0.0, 0.3),
+        seed=7,
+        repeats=2,
+    )
+    runs = spec.runs()
+    cells = {r.cell for r in runs}
+    assert len(cells) == (1 + 2 * 2) * 2
+    for cell in cells:
+        assert sorted(r.planner for r in runs if r.cell == cell) == ["nbv", "random", "random-view"]
+    assert {r.seed for r in runs} == {7, 8}
+    assert all(r.views == (2, 3) and r.max_views == 3 for r in runs)
+    assert ("seed", 0.3, 7) not in cells
+    assert spec.skipped() == [("seed", 0.3)]
+    keys = [k for r in runs for k in r.trial_keys()]
+    assert len(keys) == len(set(keys)) == 2 * len(runs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"planners": ("nbv", "best")}, "unknown planner 'best'"),
+        ({"planners": ("nbv", "nbv")}, "duplicates"),
+        ({"views": ()}, "views"),
+        ({"leaf_densities": (4.0,)}, r"leaf_densities: expected numbers in \[0, 3\]"),
+        ({"repeats": 0}, "repeats"),
+        ({"image_size": (4, 4)}, "image_size"),
+    ],
+)
+def test_bad_grids_are_rejected(kwargs: dict[str, object], fragment: str) -> None:
+    """Bad grid values raise ValueError naming the field."""
+    base: dict[str, object] = {"scenes": ("seed",), "planners": ("nbv",), "views": (1,)}
+    base.update(kwargs)
+    with pytest.raises(ValueError, match=fragment):
+        ExperimentSpec(**base)  # type: ignore[arg-type]
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="applenbv")
+    add_experiment_parser(parser.add_subparsers(dest="command"))
+    return parser.parse_args(argv)
+
+
+def test_command_line_builds_the_spec() -> None:
+    """The issue's example command line gives the grid it describes; --camera small is
+    160x120."""
+    args = _parse(
+        [
+            "experiment",
+            "--scenes",
+            "seed,generated:0-29",
+            "--planners",
+            "nbv,random,random-view",
+            "--views",
+            "2,3",
+            "--leaf-density",
+            "0,0.15,0.3",
+            "--seed",
+            "5",
+            "--out",
+            "x",
+            "--camera",
+            "small",
+        ]
+    )
+    spec = spec_from_args(args)
+    assert len(spec.scenes) == 31
+    assert spec.planners == ("nbv", "random", "random-view")
+    assert spec.views == (2, 3)
+    assert spec.leaf_densities == (0.0, 0.15, 0.3)
+    assert spec.image_size == (160, 120)
+    assert len(spec.runs()) == 3 * (1 + 30 * 3)
+    assert args.handler.__name__ == "run_experiment_command"
+
+
+def test_command_line_rejects_bad_values(capsys: pytest.CaptureFixture[str]) -> None:
+    """Bad flag values stop argparse with status 2; a bad list fails when the spec is built."""
+    with pytest.raises(SystemExit) as info:
+        _parse(["experiment", "--out", "x", "--workers", "0"])
+    assert info.value.code == 2
+    assert "expected a positive integer, got '0'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown planner"):
+        spec_from_args(_parse(["experiment", "--out", "x", "--planners", "nbv,oracle"]))
+
+
+def test_csv_round_trip_is_exact_and_drops_cut_rows(tmp_path: Path) -> None:
+    """Floats survive write/read bit for bit (repr); None is empty; a row cut short by an
+    interruption is dropped on reading; a file with other columns is refused."""
+    path = tmp_path / "t.csv"
+    value = 0.1 + 0.2
+    write_rows(
+        path, [{"planner": "nbv", "views": 2, "recall": value, "error": None}], TRIAL_COLUMNS
+    )
+    append_rows(path, [{"planner": "random", "views": 3}], TRIAL_COLUMNS)
+    with open(path, "a", encoding="utf-8") as handle:
+        handle.write("random-view,3,generated:1")
+    rows = read_rows(path, TRIAL_COLUMNS)
+    assert [r["planner"] for r in rows] == ["nbv", "random"]
+    assert float(rows[0]["recall"]) == value
+    assert rows[0]["error"] == ""
+    assert format_value(float("nan")) == ""
+    other = tmp_path / "o.csv"
+    other.write_text("a,b\n1,2\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="use a new --out"):
+        read_rows(other, TRIAL_COLUMNS)
+
+
+def test_progress_line_has_counts_and_eta() -> None:
+    """After 2 of 4 items in 10 s the ETA is 10 s; a non-terminal stream gets one line each."""
+    now = [100.0]
+    stream = io.StringIO()
+    progress = Progress(4, stream, unit="runs", clock=lambda: now[0])
+    now[0] = 105.0
+    progress.step("a")
+    now[0] = 110.0
+    progress.step("b", failed=True)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2
+    assert "2/4 runs (50%)" in lines[1]
+    assert "elapsed 10s ETA 10s failed 1" in lines[1]
+    assert lines[1].endswith("b FAILED")
+    assert format_duration(3725) == "1h02m"
+    assert format_duration(187) == "3m07s"
