@@ -120,8 +120,17 @@ def _add_run(subparsers: argparse._SubParsersAction[_Parser]) -> None:
     run.set_defaults(handler=cmd_run)
 
 
+def _add_experiment(subparsers: argparse._SubParsersAction[_Parser]) -> None:
+    from applenbv.experiment.cli import add_experiment_parser
+
+    add_experiment_parser(subparsers)
+
+
 #: Functions that add a subcommand to the parser (each sets ``handler`` on its sub-parser).
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [_add_run]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
+    _add_run,
+    _add_experiment,
+]
 
 
 def build_parser() -> _Parser:
