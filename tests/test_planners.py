@@ -172,7 +172,7 @@ def _run_bins(name: str, seed: int = 0) -> list[ViewRequest]:
     return views
 
 
-@pytest.mark.parametrize("name", ["nbv", "random-view"])
+@pytest.mark.parametrize("name", ["nbv", "random-view", "nbv-gain"])
 def test_bin_planners_never_repeat_a_bin_and_stop(name: str) -> None:
     """Each (apple, bin) comes at most once, only front bins, looking at the apple, then None."""
     views = _run_bins(name)
@@ -198,7 +198,7 @@ def test_random_view_is_seeded() -> None:
     assert order != [(v.apple, v.bin) for v in _run_bins("random-view", seed=2)]
 
 
-@pytest.mark.parametrize("name", ["nbv", "random-view"])
+@pytest.mark.parametrize("name", ["nbv", "random-view", "nbv-gain"])
 def test_unreachable_bin_is_not_asked_again(name: str) -> None:
     """A view handed back through mark_unreachable never comes back."""
     points, spheres = _front_caps()
@@ -245,3 +245,37 @@ def test_control_covers_every_front_bin_and_the_shells_within_reach() -> None:
         assert np.linalg.norm(v.position - shoulder) <= cfg.reach_m + 1e-9
         assert v.position[2] >= cfg.min_z_m - 1e-9
     np.testing.assert_allclose(shells[0].target, CENTERS.mean(axis=0))
+
+
+def test_gain_planner_looks_where_the_surface_is_unobserved() -> None:
+    """Only the upper half of an apple is observed: the gain planner's first view is a lower bin;
+    with the whole surface observed it stops."""
+    dirs = fibonacci_directions(400)
+    upper = CENTERS[0] + RADIUS * dirs[dirs[:, 2] > 0.0]
+    sphere = FakeSphere(CENTERS[0], RADIUS, np.arange(len(upper)))
+    planner = make_planner("nbv-gain", _context())
+    view = planner.next_view(_state(upper, [sphere]))
+    assert view is not None
+    assert view.bin in (8, 9, 14, 15)
+    full = CENTERS[0] + RADIUS * dirs
+    whole = FakeSphere(CENTERS[0], RADIUS, np.arange(len(full)))
+    assert make_planner("nbv-gain", _context()).next_view(_state(full, [whole])) is None
+
+
+def test_gain_counts_only_samples_not_hidden_by_another_apple() -> None:
+    """A sample behind another fitted sphere does not count; the same sample in the open does."""
+    from applenbv.planners import _Surface
+
+    camera = ViewRequest(
+        position=np.array([0.3, 0.0, 0.6]),
+        world_from_camera=np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
+        target=np.array([0.8, 0.0, 0.6]),
+    )
+    surface = _Surface(
+        samples=np.array([[0.75, 0.0, 0.6], [0.75, 0.2, 0.6]]),
+        normals=np.array([[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]),
+        owner=np.array([0, 0]),
+        centers=np.array([[0.8, 0.0, 0.6], [0.55, 0.0, 0.6]]),
+        radii=np.array([0.05, 0.04]),
+    )
+    assert surface.visible_from(camera, _context()) == 1

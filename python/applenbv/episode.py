@@ -440,6 +440,10 @@ class Episode:
             config=self.config.planner,
             true_centers=np.array([a.center for a in self.scene.apples], dtype=np.float64),
             true_radii=np.array([a.radius for a in self.scene.apples], dtype=np.float64),
+            hfov_rad=float(self.scene.camera.hfov_rad),
+            image_aspect=self.scene.camera.height / self.scene.camera.width,
+            far_m=float(self.scene.camera.far_m),
+            voxel_size_m=self.config.voxel_size_m,
         )
         return make_planner(self._planner_spec, context)
 

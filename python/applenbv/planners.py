@@ -19,6 +19,14 @@ Built-in planners
         A stronger random baseline: a uniformly random unvisited front bin of a fitted apple, the
         view built exactly as ``nbv`` builds it (:func:`applenbv.view_for_bin`); the same stop
         rule as ``nbv``.
+    ``nbv-gain``
+        An information-gain variant on the same candidates as ``nbv`` (the view of every unvisited
+        front bin of every fitted apple): each candidate is scored by the number of predicted
+        surface points it would newly observe -- Fibonacci samples of every fitted sphere that are
+        not yet within one voxel of an occupied voxel's point mean, face the camera, lie inside
+        its frustum and range, and are not hidden by another fitted sphere -- and the best one is
+        taken (ties: the first in (apple, bin) order). Stops when the best candidate would see
+        fewer than ``gain_min_samples`` new samples.
     ``control``
         The exhaustive reference (the denominator of the coverage metric): a dense fixed set of
         views made from the scene's ground truth (an oracle, like the seed's human operator) --
@@ -104,6 +112,10 @@ class PlannerConfig:
     control_plane_y_m, control_plane_z_m : tuple of float
         Grid of the control's views in the start pose's vertical plane with the start
         orientation (what ``random`` can see), world ``y`` and ``z`` (m).
+    gain_samples_per_apple : int
+        Fibonacci samples of each fitted sphere's surface used by ``nbv-gain``, default 300.
+    gain_min_samples : int
+        ``nbv-gain`` stops when the best view would see fewer new samples, default 3.
     """
 
     shoulder_height_m: float = 0.1625
@@ -121,6 +133,8 @@ class PlannerConfig:
     control_bin_views: bool = True
     control_plane_y_m: tuple[float, ...] = (-0.3, -0.15, 0.0, 0.15, 0.3)
     control_plane_z_m: tuple[float, ...] = (0.4, 0.55, 0.7, 0.85)
+    gain_samples_per_apple: int = 300
+    gain_min_samples: int = 3
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -160,6 +174,14 @@ class PlannerContext:
         ``(T, 3)`` true apple centres; only the ``control`` planner (an oracle) may read them.
     true_radii : numpy.ndarray
         ``(T,)`` true radii (m); ``control`` only.
+    hfov_rad : float
+        Horizontal field of view of the camera (rad), default 62.4 deg.
+    image_aspect : float
+        Image height / width, default 0.75.
+    far_m : float
+        Camera range (m), default 1.0.
+    voxel_size_m : float
+        Voxel size of the episode's map (m), default 0.01.
     """
 
     robot_base: FloatArray
@@ -169,6 +191,10 @@ class PlannerContext:
     config: PlannerConfig = field(default_factory=PlannerConfig)
     true_centers: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     true_radii: FloatArray = field(default_factory=lambda: np.zeros(0))
+    hfov_rad: float = math.radians(62.4)
+    image_aspect: float = 0.75
+    far_m: float = 1.0
+    voxel_size_m: float = 0.01
 
     @property
     def shoulder(self) -> FloatArray:
@@ -481,6 +507,144 @@ class AppleIdentities:
         return best
 
 
+class GainPlanner:
+    """``nbv-gain``: the bin view that would observe the most unobserved predicted surface."""
+
+    name = "nbv-gain"
+
+    def __init__(self, context: PlannerContext) -> None:
+        self._context = context
+        self._identities = AppleIdentities()
+        self._visited: set[tuple[int, int]] = set()
+        self._directions = _fibonacci(context.config.gain_samples_per_apple)
+        self.last_gain = 0
+
+    @property
+    def visited(self) -> list[tuple[int, int]]:
+        """Visited ``(apple, bin)`` pairs, sorted."""
+        return sorted(self._visited)
+
+    def next_view(self, state: PlannerState) -> ViewRequest | None:
+        """The candidate with the largest predicted gain, or ``None`` when none gains enough."""
+        ids = self._identities.assign(state.spheres)
+        if not state.spheres:
+            return None
+        surface = _unobserved_surface(state, self._directions, self._context.voxel_size_m)
+        best: tuple[int, int, int, ViewRequest] | None = None
+        order = sorted(zip(ids, state.spheres, strict=True), key=lambda pair: pair[0])
+        for apple, sphere in order:
+            for b in FRONT_BINS:
+                if (apple, b) in self._visited:
+                    continue
+                view = self._bin_view(sphere, apple, b)
+                gain = surface.visible_from(view, self._context)
+                if best is None or gain > best[0]:
+                    best = (gain, apple, b, view)
+        if best is None or best[0] < self._context.config.gain_min_samples:
+            return None
+        self.last_gain = best[0]
+        self._visited.add((best[1], best[2]))
+        return best[3]
+
+    def mark_unreachable(self, view: ViewRequest) -> None:
+        """Mark the view's bin visited."""
+        if view.apple is not None and view.bin is not None:
+            self._visited.add((view.apple, view.bin))
+
+    def _bin_view(self, sphere: SphereLike, apple: int, bin_index: int) -> ViewRequest:
+        cfg = self._context.config
+        view = core.view_for_bin(
+            np.asarray(sphere.center, dtype=np.float64),
+            bin_index,
+            toward_in_world=self._context.robot_base,
+            shoulder_in_world=self._context.shoulder,
+            standoff_m=cfg.standoff_m,
+            reach_m=cfg.reach_m,
+            min_z_m=cfg.min_z_m,
+        )
+        request = _request_from_view(view)
+        return ViewRequest(
+            position=request.position,
+            world_from_camera=request.world_from_camera,
+            target=request.target,
+            apple=apple,
+            bin=bin_index,
+            clamped=request.clamped,
+        )
+
+
+def _fibonacci(n: int) -> FloatArray:
+    """``n`` evenly spread unit vectors (the same lattice as :mod:`applenbv.metrics`)."""
+    from applenbv.metrics import fibonacci_directions
+
+    return fibonacci_directions(n)
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """Unobserved predicted surface samples of the fitted spheres."""
+
+    samples: FloatArray
+    normals: FloatArray
+    owner: npt.NDArray[np.int64]
+    centers: FloatArray
+    radii: FloatArray
+
+    def visible_from(self, view: ViewRequest, context: PlannerContext) -> int:
+        """Samples facing the camera, inside its frustum and range, not hidden by another sphere."""
+        if len(self.samples) == 0:
+            return 0
+        ray = self.samples - view.position
+        in_camera = ray @ view.world_from_camera
+        z = in_camera[:, 2]
+        tan_x = math.tan(context.hfov_rad / 2.0)
+        tan_y = tan_x * context.image_aspect
+        length = np.linalg.norm(ray, axis=1)
+        ok = (
+            (np.einsum("ij,ij->i", ray, self.normals) < 0.0)
+            & (z > 0.0)
+            & (np.abs(in_camera[:, 0]) <= tan_x * z)
+            & (np.abs(in_camera[:, 1]) <= tan_y * z)
+            & (length <= context.far_m)
+        )
+        if not ok.any():
+            return 0
+        return int(np.count_nonzero(~self._hidden(view.position, ray[ok], length[ok], ok)))
+
+    def _hidden(
+        self, origin: FloatArray, ray: FloatArray, length: FloatArray, ok: npt.NDArray[np.bool_]
+    ) -> npt.NDArray[np.bool_]:
+        """Whether the segment camera -> sample crosses another fitted sphere first."""
+        unit = ray / length[:, None]
+        offset = origin[None, :] - self.centers  # (A, 3)
+        b = unit @ offset.T  # (M, A)
+        c = np.einsum("ij,ij->i", offset, offset) - self.radii**2  # (A,)
+        disc = b * b - c[None, :]
+        t = -b - np.sqrt(np.maximum(disc, 0.0))
+        other = self.owner[ok][:, None] != np.arange(len(self.centers))[None, :]
+        hit = (disc > 0.0) & (t > 0.0) & (t < length[:, None]) & other
+        hidden: npt.NDArray[np.bool_] = hit.any(axis=1)
+        return hidden
+
+
+def _unobserved_surface(
+    state: PlannerState, directions: FloatArray, voxel_size_m: float
+) -> _Surface:
+    """Samples of the fitted spheres' surfaces farther than one voxel from every point."""
+    from scipy.spatial import cKDTree
+
+    centers = np.array([s.center for s in state.spheres], dtype=np.float64).reshape(-1, 3)
+    radii = np.array([s.radius for s in state.spheres], dtype=np.float64)
+    samples = (centers[:, None, :] + radii[:, None, None] * directions[None, :, :]).reshape(-1, 3)
+    normals = np.tile(directions, (len(centers), 1))
+    owner = np.repeat(np.arange(len(centers), dtype=np.int64), len(directions))
+    if len(state.points):
+        distance, _ = cKDTree(state.points).query(samples, distance_upper_bound=voxel_size_m)
+        keep = ~np.isfinite(distance)
+        samples, normals, owner = samples[keep], normals[keep], owner[keep]
+    return _Surface(samples, normals, owner, centers, radii)
+
+
 class ControlPlanner:
     """``control``: a dense fixed list of ground-truth views (the coverage denominator)."""
 
@@ -604,3 +768,4 @@ register_planner("nbv")(NbvViewPlanner)
 register_planner("random")(RandomPlanner)
 register_planner("random-view")(RandomViewPlanner)
 register_planner("control")(ControlPlanner)
+register_planner("nbv-gain")(GainPlanner)
