@@ -99,14 +99,16 @@ def _debug_port(profile: Path, process: subprocess.Popen[bytes], timeout_s: floa
 
 
 class _Session:
-    def __init__(self, ws: Any) -> None:
+    def __init__(self, ws: Any, timeout_s: float = 60.0) -> None:
         self.ws = ws
+        self.timeout_s = timeout_s
         self.next_id = 0
         self.events: list[dict[str, Any]] = []
 
     def call(self, method: str, **params: Any) -> dict[str, Any]:
         self.next_id += 1
         my_id = self.next_id
+        self.ws.settimeout(self.timeout_s)
         self.ws.send(json.dumps({"id": my_id, "method": method, "params": params}))
         while True:
             message = json.loads(self.ws.recv())
@@ -142,7 +144,7 @@ class _Session:
 
 
 def _drive(ws: Any, path: Path, timeout_s: float, settle_s: float) -> PageReport:
-    session = _Session(ws)
+    session = _Session(ws, timeout_s)
     for domain in ("Page", "Runtime", "Log"):
         session.call(f"{domain}.enable")
     session.events.clear()

@@ -29,7 +29,7 @@ from applenbv.experiment.stats import (
     target_checks,
 )
 
-__all__ = ["REPORT_METRICS", "build_report", "write_report"]
+__all__ = ["REPORT_METRICS", "build_report", "headline_rows", "write_report"]
 
 Rows = Sequence[Mapping[str, str]]
 
@@ -64,6 +64,10 @@ def _esc(value: object) -> str:
 
 def _num(x: float, spec: str = ".3f") -> str:
     return "&ndash;" if not math.isfinite(x) else format(x, spec)
+
+
+def _compact(info: Mapping[str, object], keys: Sequence[str]) -> str:
+    return "\n".join(f"{k}: {json.dumps(info.get(k))}" for k in keys)
 
 
 def _png_data_uri(path: Path) -> str:
@@ -109,6 +113,45 @@ def _summary_html(summaries: Sequence[ConditionSummary]) -> str:
             _table(["planner", "views", "leaf density", "n", "mean", "median", "95% CI"], rows, 1)
         )
     return "\n".join(parts)
+
+
+def headline_rows(summaries: Sequence[ConditionSummary]) -> list[list[str]]:
+    """One row per condition: ``mean [CI low, CI high]`` of every :data:`REPORT_METRICS` column.
+
+    Parameters
+    ----------
+    summaries : sequence of ConditionSummary
+        From :func:`applenbv.experiment.stats.summarize`.
+
+    Returns
+    -------
+    list of list of str
+        ``[planner, views, leaf density, n, <metric cells>...]`` (plain text).
+    """
+    cells: dict[tuple[str, int, float], dict[str, ConditionSummary]] = {}
+    for s in summaries:
+        cells.setdefault((s.planner, s.views, s.leaf_density), {})[s.metric] = s
+    rows = []
+    for (planner, views, density), by_metric in cells.items():
+        n = max(s.n + s.n_undefined for s in by_metric.values())
+        row = [planner, str(views), f"{density:g}", str(n)]
+        for metric in REPORT_METRICS:
+            m = by_metric.get(metric)
+            if m is None or not math.isfinite(m.mean):
+                row.append("-")
+            else:
+                digits = ".2f" if "mm" in metric or "pct" in metric or "ms" in metric else ".3f"
+                row.append(
+                    f"{format(m.mean, digits)} [{format(m.ci_low, digits)}, "
+                    f"{format(m.ci_high, digits)}]"
+                )
+        rows.append(row)
+    return rows
+
+
+def _headline_html(summaries: Sequence[ConditionSummary]) -> str:
+    rows = [[_esc(c) for c in r] for r in headline_rows(summaries)]
+    return _table(["planner", "views", "leaf density", "trials", *REPORT_METRICS], rows, 1)
 
 
 def _tests_html(tests: Sequence[PairedTest]) -> str:
@@ -268,14 +311,16 @@ def build_report(
 <p>{n_ok} successful trials of {len(trials)}; {len(view_rows)} view requests.</p>
 <h2 id="command">Command, grid and versions</h2>
 <pre id="command-line">{_esc(command)}</pre>
-<pre>{_esc(json.dumps({k: info.get(k) for k in ("grid", "settings", "skipped")}, indent=1))}</pre>
-<pre id="versions">{_esc(json.dumps(info.get("versions", {}), indent=1))}</pre>
+<pre>{_esc(_compact(info, ("grid", "settings", "skipped")))}</pre>
+<pre id="versions">{_esc(json.dumps(info.get("versions", {})))}</pre>
 <h2 id="targets">Targets (issue 6)</h2>
 {_targets_html(checks)}
 <h2 id="summary">Summary per condition</h2>
 <p>Mean, median and 95% percentile bootstrap CI of the mean over trials (one value per scene and
 seed: the mean over that trial's apples). "undef." counts trials where the metric is undefined
 (e.g. no apple matched, so no centre error).</p>
+<h3>Headline: mean [95% CI] per condition</h3>
+{_headline_html(summaries)}
 {_summary_html(summaries)}
 <h2 id="tests">Paired tests: nbv against each baseline</h2>
 <p>Pairs are the same scene and seed. Wilcoxon signed-rank (two-sided, tied pairs dropped);
