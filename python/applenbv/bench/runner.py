@@ -1,0 +1,166 @@
+"""Run every section of the bench, print as it goes, and return the JSON-ready result."""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from applenbv.bench.config import SECTIONS, BenchConfig
+from applenbv.bench.episode_breakdown import run_episode_breakdown
+from applenbv.bench.fit_select import run_fitting, run_selection
+from applenbv.bench.fitting import RADIUS_M, SEED_LIKE_CENTERS, apple_cloud
+from applenbv.bench.integration import run_integration
+from applenbv.bench.peers import PEER_PACKAGES, core_feature, import_peer
+from applenbv.bench.report import Printer, Section, print_section
+from applenbv.bench.scaling import run_scaling
+from applenbv.bench.scans import PointScan, dense_depth_scan, seed_scene_scans
+
+#: Version of the JSON layout.
+SCHEMA_VERSION = 1
+
+
+def machine_info() -> dict[str, object]:
+    """CPU count, load average, platform and library versions (recorded in the JSON)."""
+    try:
+        load: list[float] | None = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        load = None
+    import applenbv
+
+    return {
+        "cpus": os.cpu_count(),
+        "load_average_1_5_15": load,
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "applenbv": getattr(applenbv, "__version__", None),
+        "rayon_threads": os.environ.get("RAYON_NUM_THREADS"),
+    }
+
+
+def _seed_scene_map(scans: list[PointScan], far_m: float) -> np.ndarray | None:
+    voxel_map_cls, _ = core_feature("VoxelMap")
+    if voxel_map_cls is None:
+        return None
+    assert callable(voxel_map_cls)
+    vm: Any = voxel_map_cls(0.01)
+    for s in scans:
+        vm.insert_scan(s.points_in_world, s.sensor_origin_in_world, max_range_m=far_m)
+    return np.ascontiguousarray(vm.occupied_point_means(), dtype=np.float64)
+
+
+def run_bench(cfg: BenchConfig, out: Printer | None = None) -> dict[str, Any]:
+    """Run the configured sections.
+
+    Parameters
+    ----------
+    cfg : BenchConfig
+        What to run.
+    out : callable, optional
+        Where the progress lines and tables go (default :func:`print`).
+
+    Returns
+    -------
+    dict
+        ``schema``, ``machine``, ``config``, ``peers``, ``sections`` (one per name in
+        :data:`~applenbv.bench.config.SECTIONS`, ``status`` ``"not run"`` for those left out)
+        and ``targets`` (all sections' targets), JSON-ready.
+    """
+    from applenbv.world import seed_scene
+
+    if out is None:
+        out = print
+    start = time.perf_counter()
+    info = machine_info()
+    out(
+        f"applenbv bench{' --quick' if cfg.quick else ''}: {info['cpus']} CPUs, "
+        f"load average {info['load_average_1_5_15']}, Python {info['python']}"
+    )
+    peers = {}
+    for module in PEER_PACKAGES:
+        _, status = import_peer(module)
+        peers[module] = status.to_json()
+        out(
+            f"  peer {module}: "
+            + (f"ok {status.version or ''}" if status.available else f"skipped - {status.reason}")
+        )
+    scene = seed_scene()
+    want = set(cfg.sections)
+    scans: list[PointScan] = []
+    map_points = None
+    if want & {"integration", "fitting", "selection"}:
+        scans = seed_scene_scans(
+            cfg.seed_views, width=cfg.seed_image[0], height=cfg.seed_image[1], seed=cfg.seed
+        )
+        map_points = _seed_scene_map(scans, scene.camera.far_m)
+    true_centers = np.array([a.center for a in scene.apples], dtype=np.float64)
+    true_radii = [a.radius for a in scene.apples]
+    sections: dict[str, Section] = {}
+    for key in SECTIONS:
+        if key not in want:
+            continue
+        t0 = time.perf_counter()
+        out("")
+        if key == "integration":
+            dense = dense_depth_scan(*cfg.dense_image)
+            out("== Map integration: VoxelMap.insert_scan vs OctoMap insertPointCloud ==")
+            section = run_integration(
+                cfg,
+                [
+                    (f"seed scene x{len(scans)}", scans, scene.camera.far_m),
+                    (f"dense {len(dense.points_in_world) // 1000}k", [dense], None),
+                ],
+                out,
+            )
+        elif key == "fitting":
+            out("== Sphere fitting ==")
+            clouds = [
+                (
+                    "seed-like synthetic",
+                    apple_cloud(SEED_LIKE_CENTERS, seed=cfg.seed + 1),
+                    SEED_LIKE_CENTERS,
+                    [RADIUS_M] * len(SEED_LIKE_CENTERS),
+                )
+            ]
+            if map_points is not None:
+                clouds.append(("seed scene map", map_points, true_centers, true_radii))
+            section = run_fitting(cfg, clouds, out)
+        elif key == "selection":
+            out("== View selection ==")
+            scene_map = None if map_points is None else ("seed scene map", map_points, true_centers)
+            section = run_selection(cfg, scene_map, out)
+        elif key == "scaling":
+            out("== Scaling ==")
+            section = run_scaling(cfg, out)
+        else:
+            out("== Episode breakdown ==")
+            section = run_episode_breakdown(cfg, out)
+        section.extra["section_s"] = time.perf_counter() - t0
+        print_section(section, out)
+        sections[key] = section
+    elapsed = time.perf_counter() - start
+    all_targets = [t.to_json() for s in sections.values() for t in s.targets]
+    out("")
+    out(
+        f"bench finished in {elapsed:.1f} s; targets met: "
+        f"{sum(bool(t['met']) for t in all_targets)}/{len(all_targets)}"
+    )
+    sections_json: dict[str, object] = {
+        key: sections[key].to_json() if key in sections else {"status": "not run"}
+        for key in SECTIONS
+    }
+    info["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    return {
+        "schema": SCHEMA_VERSION,
+        "machine": info,
+        "config": {k: v for k, v in vars(cfg).items()},
+        "peers": peers,
+        "sections": sections_json,
+        "targets": all_targets,
+        "elapsed_s": elapsed,
+    }

@@ -1,0 +1,146 @@
+"""Timing helper: warm-up, repeats, median and spread.
+
+Every number the bench prints comes from :func:`time_call`: ``warmup`` untimed calls (imports,
+allocations, caches), then ``repeats`` timed calls with :func:`time.perf_counter`. The summary is
+the median and two spreads, the inter-quartile range and min-max, all in milliseconds.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Summary of repeated wall-clock measurements of one call.
+
+    Attributes
+    ----------
+    median_ms : float
+        Median time (ms).
+    q1_ms, q3_ms : float
+        First and third quartiles (ms); equal to the median when ``repeats == 1``.
+    min_ms, max_ms : float
+        Fastest and slowest run (ms).
+    repeats : int
+        Timed runs.
+    warmup : int
+        Untimed runs before them.
+    """
+
+    median_ms: float
+    q1_ms: float
+    q3_ms: float
+    min_ms: float
+    max_ms: float
+    repeats: int
+    warmup: int
+
+    @classmethod
+    def from_samples(cls, samples_ms: Sequence[float], *, warmup: int = 0) -> Timing:
+        """Summarise raw samples (ms).
+
+        Parameters
+        ----------
+        samples_ms : sequence of float
+            At least one finite, non-negative time (ms).
+        warmup : int
+            Untimed runs that preceded them (recorded only).
+
+        Returns
+        -------
+        Timing
+            Median, quartiles and extremes.
+        """
+        values = [float(v) for v in samples_ms]
+        if not values:
+            raise ValueError("samples_ms must hold at least one time, got an empty sequence")
+        if not all(math.isfinite(v) and v >= 0.0 for v in values):
+            raise ValueError(f"samples_ms must be finite and >= 0, got {values}")
+        if len(values) >= 2:
+            q1, _, q3 = statistics.quantiles(values, n=4, method="inclusive")
+        else:
+            q1 = q3 = values[0]
+        return cls(
+            median_ms=statistics.median(values),
+            q1_ms=q1,
+            q3_ms=q3,
+            min_ms=min(values),
+            max_ms=max(values),
+            repeats=len(values),
+            warmup=warmup,
+        )
+
+    @property
+    def spread(self) -> str:
+        """The spread as text: ``IQR q1-q3 ms`` (with min-max when there are few repeats)."""
+        if self.repeats >= 4:
+            return f"IQR {fmt_ms(self.q1_ms)}-{fmt_ms(self.q3_ms)}"
+        return f"min-max {fmt_ms(self.min_ms)}-{fmt_ms(self.max_ms)}"
+
+    def to_json(self) -> dict[str, float | int]:
+        """The summary as a JSON-ready dict."""
+        return {
+            "median_ms": self.median_ms,
+            "q1_ms": self.q1_ms,
+            "q3_ms": self.q3_ms,
+            "min_ms": self.min_ms,
+            "max_ms": self.max_ms,
+            "repeats": self.repeats,
+            "warmup": self.warmup,
+        }
+
+
+def time_call(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Timing:
+    """Time ``fn()``: ``warmup`` untimed calls, then ``repeats`` timed ones.
+
+    Parameters
+    ----------
+    fn : callable
+        The workload, called without arguments; its result is discarded.
+    repeats : int
+        Timed calls, at least 1.
+    warmup : int
+        Untimed calls first, at least 0 (default 1).
+
+    Returns
+    -------
+    Timing
+        Median and spread of the timed calls.
+    """
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats must be an int >= 1, got {repeats!r}")
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(f"warmup must be an int >= 0, got {warmup!r}")
+    for _ in range(warmup):
+        fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        samples.append(1000.0 * (time.perf_counter() - start))
+    return Timing.from_samples(samples, warmup=warmup)
+
+
+def speedup(peer: Timing, ours: Timing) -> float:
+    """Peer median over our median (how many times faster we are); ``inf`` if ours is 0."""
+    if ours.median_ms <= 0.0:
+        return math.inf
+    return peer.median_ms / ours.median_ms
+
+
+def fmt_ms(value_ms: float) -> str:
+    """A time in ms with 3 significant digits (``0.0123``, ``4.56``, ``789``, ``12345``)."""
+    if not math.isfinite(value_ms):
+        return str(value_ms)
+    if value_ms >= 100.0:
+        return f"{value_ms:.0f}"
+    if value_ms >= 10.0:
+        return f"{value_ms:.1f}"
+    if value_ms >= 1.0:
+        return f"{value_ms:.2f}"
+    return f"{value_ms:.3g}"
