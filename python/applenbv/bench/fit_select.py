@@ -37,7 +37,11 @@ def _python_fitters(section: Section, out: Printer, seed: int) -> list[tuple[str
     if o3d is None or prs is None:
         reason = "; ".join(s.reason for s in (st_o3d, st_prs) if not s.available)
         section.skip("seed pipeline (Open3D DBSCAN + pyransac3d)", reason, out)
+    if o3d is None:
+        section.skip("Open3D DBSCAN + lstsq", st_o3d.reason, out)
     else:
+        fitters.append(("Open3D DBSCAN + lstsq", "numpy", lambda p: fitting.dbscan_lstsq(o3d, p)))
+    if o3d is not None and prs is not None:
         fitters.append(
             (
                 "seed: Open3D DBSCAN + pyransac3d",
@@ -129,18 +133,25 @@ def run_fitting(
                     )
                 )
         if python_times:
-            label, _, t, acc = min(python_times, key=lambda x: x[2].median_ms)
-            ratio = speedup(t, ours_t)
-            good = ours_acc.at_least_as_good_as(acc)
-            section.targets.append(
-                Target(
-                    f"fitting {name} vs fastest Python ({label})",
-                    ratio,
-                    ">= 10x, accuracy >= peer",
-                    ratio >= 10.0 and good,
-                    _fit_detail(ratio, 10.0, good),
+            fastest = min(python_times, key=lambda x: x[2].median_ms)
+            accurate = [x for x in python_times if x[3].at_least_as_good_as(ours_acc)]
+            picks = [("fastest Python", fastest)]
+            if accurate and min(accurate, key=lambda x: x[2].median_ms) is not fastest:
+                picks.append(
+                    ("fastest as-accurate Python", min(accurate, key=lambda x: x[2].median_ms))
                 )
-            )
+            for what, (label, _, t, acc) in picks:
+                ratio = speedup(t, ours_t)
+                good = ours_acc.at_least_as_good_as(acc)
+                section.targets.append(
+                    Target(
+                        f"fitting {name} vs {what} ({label})",
+                        ratio,
+                        ">= 10x, accuracy >= peer",
+                        ratio >= 10.0 and good,
+                        _fit_detail(ratio, 10.0, good),
+                    )
+                )
     return section
 
 

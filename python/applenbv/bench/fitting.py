@@ -6,6 +6,8 @@ Peers of :func:`applenbv.fit_spheres` (issue 3):
     ``cluster_dbscan(eps=0.05, min_points=10)``, then per cluster ``pyransac3d.Sphere().fit``
     with the threshold schedule 0.01, 1e-3, 1e-4, 1e-5, keeping the first fit whose radius passes
     the 0.04-0.06 m gate (the cluster's points are its inliers, as the seed binned them);
+(c) :func:`dbscan_lstsq`, Open3D DBSCAN and one algebraic least-squares sphere per cluster (the
+    cheapest Python pipeline; no outlier handling);
 (b) :func:`numpy_ransac`, a vectorised numpy sequential RANSAC (batched local 4-point solves,
     batched inlier counting, Gauss-Newton refinement with inlier re-selection, removal) - the
     fastest pure-Python design we found.
@@ -158,6 +160,46 @@ def seed_pipeline(
                     SimpleSphere(np.asarray(center, dtype=np.float64), float(radius), members)
                 )
                 break
+    return out
+
+
+def dbscan_lstsq(
+    o3d: ModuleType,
+    points: FloatArray,
+    *,
+    radius_range_m: tuple[float, float] = (0.025, 0.06),
+) -> list[SimpleSphere]:
+    """Open3D DBSCAN (the seed's parameters), then one algebraic least-squares sphere per cluster.
+
+    The cheapest Python pipeline we could think of: no RANSAC, so it is fast, but a cluster
+    holding two touching apples or outliers gives one wrong sphere.
+
+    Parameters
+    ----------
+    o3d : module
+        The imported Open3D.
+    points : numpy.ndarray
+        ``(N, 3)`` cloud.
+    radius_range_m : tuple of float
+        Radius gate (m).
+
+    Returns
+    -------
+    list of SimpleSphere
+        One sphere per cluster whose fit passed the gate; inliers are the cluster.
+    """
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    labels = np.asarray(cloud.cluster_dbscan(eps=0.05, min_points=10))
+    out: list[SimpleSphere] = []
+    for label in range(int(labels.max()) + 1 if len(labels) else 0):
+        members = np.flatnonzero(labels == label).astype(np.int64)
+        p = points[members]
+        a = np.column_stack([2.0 * p, np.ones(len(p))])
+        sol, *_ = np.linalg.lstsq(a, np.sum(p * p, axis=1), rcond=None)
+        center = sol[:3]
+        r2 = float(sol[3] + center @ center)
+        if r2 > 0.0 and radius_range_m[0] <= np.sqrt(r2) <= radius_range_m[1]:
+            out.append(SimpleSphere(center, float(np.sqrt(r2)), members))
     return out
 
 

@@ -83,18 +83,20 @@ def iou(a: IntArray, b: IntArray) -> float:
     return 1.0 if union == 0 else len(np.intersect1d(a, b, assume_unique=True)) / union
 
 
-def _insert_ours(
+def insert_voxel_map(
     voxel_map_cls: Any, scans: Sequence[PointScan], res: float, max_range: float | None
 ) -> Any:
+    """A new ``voxel_map_cls(res)`` with ``scans`` inserted in order (``max_range_m``)."""
     vm = voxel_map_cls(res)
     for scan in scans:
         vm.insert_scan(scan.points_in_world, scan.sensor_origin_in_world, max_range_m=max_range)
     return vm
 
 
-def _insert_octomap(
+def insert_octomap(
     octomap: ModuleType, scans: Sequence[PointScan], res: float, max_range: float | None
 ) -> Any:
+    """A new ``octomap.OcTree(res)`` with ``scans`` inserted by ``insertPointCloud`` in order."""
     tree = octomap.OcTree(res)
     for scan in scans:
         tree.insertPointCloud(
@@ -153,9 +155,11 @@ def run_integration(
     for name, scans, max_range in workloads:
         n_points = sum(len(s.points_in_world) for s in scans)
         for res in cfg.resolutions_m:
-            vm = _insert_ours(voxel_map_cls, scans, res, max_range)  # warm-up, kept for agreement
+            vm = insert_voxel_map(
+                voxel_map_cls, scans, res, max_range
+            )  # warm-up, kept for agreement
             ours = time_call(
-                partial(_insert_ours, voxel_map_cls, scans, res, max_range),
+                partial(insert_voxel_map, voxel_map_cls, scans, res, max_range),
                 repeats=cfg.repeats,
                 warmup=max(cfg.warmup - 1, 0),
             )
@@ -170,9 +174,9 @@ def run_integration(
                 "ours_spread": ours.spread,
             }
             if octomap is not None:
-                tree = _insert_octomap(octomap, scans, res, max_range)  # warm-up, for agreement
+                tree = insert_octomap(octomap, scans, res, max_range)  # warm-up, for agreement
                 peer = time_call(
-                    partial(_insert_octomap, octomap, scans, res, max_range),
+                    partial(insert_octomap, octomap, scans, res, max_range),
                     repeats=cfg.peer_repeats,
                     warmup=0,
                 )
