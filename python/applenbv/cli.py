@@ -126,10 +126,18 @@ def _add_experiment(subparsers: argparse._SubParsersAction[_Parser]) -> None:
     add_experiment_parser(subparsers)
 
 
-#: Functions that add a subcommand to the parser (each sets ``handler`` on its sub-parser).
+def _add_bench(subparsers: argparse._SubParsersAction[_Parser]) -> None:
+    from applenbv.bench.cli import add_bench_parser
+
+    add_bench_parser(subparsers)
+
+
+#: Functions that add a subcommand to the parser (each sets ``handler`` -- or ``func`` -- on its
+#: sub-parser to a function of the parsed arguments that returns the exit status).
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
     _add_run,
     _add_experiment,
+    _add_bench,
 ]
 
 
@@ -165,8 +173,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    handler = getattr(args, "handler", None) or getattr(args, "func", None)
+    if handler is None:
+        parser.print_help()
+        return EXIT_USAGE
     try:
-        status: int = args.handler(args)
+        status: int = handler(args)
     except UsageError as exc:
         print(f"applenbv {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
