@@ -42,6 +42,8 @@ SEED_LIKE_CENTERS = np.array(
         [-0.06, 0.61, 0.38],
     ]
 )
+#: Outlier box of the seed-like cloud (m), as in ``crates/nbv_core/benches/sphere_fit.rs``.
+SEED_LIKE_OUTLIER_BOX = (np.array([-0.25, 0.45, 0.3]), np.array([0.25, 0.75, 0.7]))
 #: Apple radius of the synthetic clouds (m).
 RADIUS_M = 0.0487
 #: Camera the synthetic apples are seen from (m).
@@ -56,6 +58,7 @@ def apple_cloud(
     camera: FloatArray = CAMERA,
     voxel_m: float = 0.01,
     outlier_fraction: float = 0.1,
+    outlier_box: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Visible-side samples of apples with 1 mm noise, reduced to voxel means, plus outliers.
 
@@ -72,7 +75,10 @@ def apple_cloud(
     voxel_m : float
         Voxel size of the mean reduction (m), as in the map.
     outlier_fraction : float
-        Uniform outliers in the apples' bounding box (padded 5 cm), as a fraction of the points.
+        Uniform outliers, as a fraction of the voxel means (rounded down).
+    outlier_box : (numpy.ndarray, numpy.ndarray), optional
+        ``(lo, hi)`` corners of the outlier box (m); default the apples' bounding box padded by
+        the radius and 5 cm.
 
     Returns
     -------
@@ -93,12 +99,20 @@ def apple_cloud(
     sums = np.zeros((len(counts), 3))
     np.add.at(sums, inverse.ravel(), dense)
     means = sums / counts[:, None]
-    lo = np.min(centers, axis=0) - radius_m - 0.05
-    hi = np.max(centers, axis=0) + radius_m + 0.05
-    n_out = round(outlier_fraction * len(means))
+    if outlier_box is None:
+        lo = np.min(centers, axis=0) - radius_m - 0.05
+        hi = np.max(centers, axis=0) + radius_m + 0.05
+    else:
+        lo, hi = (np.asarray(v, dtype=np.float64) for v in outlier_box)
+    n_out = int(outlier_fraction * len(means) + 1e-9)
     outliers = rng.uniform(lo, hi, size=(n_out, 3))
     cloud: FloatArray = np.vstack([means, outliers])
     return np.ascontiguousarray(cloud[rng.permutation(len(cloud))])
+
+
+def seed_like_cloud(seed: int) -> FloatArray:
+    """The cloud of ``benches/bench_sphere_fit.py``: 5 apples, 1 cm means, 10 % outliers."""
+    return apple_cloud(SEED_LIKE_CENTERS, seed=seed, outlier_box=SEED_LIKE_OUTLIER_BOX)
 
 
 def grid_centers(n_apples: int, *, spacing_m: float = 0.12) -> FloatArray:

@@ -13,7 +13,7 @@ import numpy as np
 from applenbv.bench.config import SECTIONS, BenchConfig
 from applenbv.bench.episode_breakdown import run_episode_breakdown
 from applenbv.bench.fit_select import run_fitting, run_selection
-from applenbv.bench.fitting import RADIUS_M, SEED_LIKE_CENTERS, apple_cloud
+from applenbv.bench.fitting import RADIUS_M, SEED_LIKE_CENTERS, seed_like_cloud
 from applenbv.bench.integration import run_integration
 from applenbv.bench.peers import PEER_PACKAGES, core_feature, import_peer
 from applenbv.bench.report import Printer, Section, print_section
@@ -122,7 +122,7 @@ def run_bench(cfg: BenchConfig, out: Printer | None = None) -> dict[str, Any]:
             clouds = [
                 (
                     "seed-like synthetic",
-                    apple_cloud(SEED_LIKE_CENTERS, seed=cfg.seed + 1),
+                    seed_like_cloud(cfg.seed + 1),
                     SEED_LIKE_CENTERS,
                     [RADIUS_M] * len(SEED_LIKE_CENTERS),
                 )
