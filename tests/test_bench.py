@@ -184,7 +184,7 @@ def test_import_peer_reports_reason(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_bad_repeats_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     """`--repeats 0` returns exit code 2 with a message naming the option."""
     assert bench_cli.main(["bench", "--repeats", "0"]) == 2
-    assert "repeats must be an int >= 1, got 0" in capsys.readouterr().out
+    assert "repeats must be an int >= 1, got 0" in capsys.readouterr().err
 
 
 def test_timing_summary_of_known_samples() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -100,7 +101,7 @@ def run_bench_command(args: argparse.Namespace) -> int:
     try:
         cfg = config_from_args(args)
     except ValueError as exc:
-        print(f"applenbv bench: {exc}")
+        print(f"applenbv bench: error: {exc}", file=sys.stderr)
         return 2
     result = run_bench(cfg)
     if args.json is not None:
