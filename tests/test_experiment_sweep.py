@@ -183,21 +183,21 @@ def test_rerun_skips_finished_trials_and_grows_the_grid(sweep: tuple[Path, Path]
 def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
     sweep: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    """A scene file that vanished fails its trials with the error in the row; the other scene
-    still runs; exit status 1 from the command; once the file exists the rerun retries only
-    the failed trials (no control here, to keep it quick)."""
+    """A broken scene file fails its trials in the worker with the error in the row; the other
+    scene still runs; exit status 1 from the command; once the file is fixed the rerun retries
+    only the failed trials (no control here, to keep it quick)."""
     from applenbv.world import generate_scene, save_scene
 
     _, cache = sweep
-    missing = tmp_path / "tree.toml"
+    broken = tmp_path / "tree.toml"
     parser = argparse.ArgumentParser(prog="applenbv")
     add_experiment_parser(parser.add_subparsers(dest="command"))
-    missing.write_text("", encoding="utf-8")
+    broken.write_text("this is [not a scene\n", encoding="utf-8")
     args = parser.parse_args(
         [
             "experiment",
             "--scenes",
-            f"generated:0,{missing}",
+            f"generated:0,{broken}",
             "--planners",
             "nbv",
             "--views",
@@ -214,19 +214,18 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
             str(tmp_path / "sweep"),
         ]
     )
-    missing.unlink()
     assert run_experiment_command(args) == 1
     trials = read_rows(tmp_path / "sweep" / "trials.csv", TRIAL_COLUMNS)
     status = {r["scene"]: (r["status"], r["error"]) for r in trials}
     assert status["generated:0"] == ("ok", "")
-    assert status[str(missing)][0] == "error"
-    assert "no such file" in status[str(missing)][1]
-    save_scene(generate_scene(3, n_apples=2), missing)
+    assert status[str(broken)][0] == "error"
+    assert "SceneError" in status[str(broken)][1]
+    save_scene(generate_scene(3, n_apples=2), broken)
     ran: list[RunOutcome] = []
     run_sweep(
         _spec(
             cache,
-            scenes=("generated:0", str(missing)),
+            scenes=("generated:0", str(broken)),
             planners=("nbv",),
             views=(1,),
             use_control=False,
@@ -236,7 +235,7 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(
         stream=io.StringIO(),
         on_outcome=ran.append,
     )
-    assert [o.run.scene for o in ran] == [str(missing)]
+    assert [o.run.scene for o in ran] == [str(broken)]
     assert ran[0].error is None
     trials = read_rows(tmp_path / "sweep" / "trials.csv", TRIAL_COLUMNS)
     assert [r["status"] for r in trials] == ["ok", "ok"]
