@@ -238,6 +238,9 @@ def _selection_figure(path: Path, view_rows: Rows) -> None:
         for body in parts["bodies"]:
             body.set_facecolor(colors[planner])
             body.set_alpha(0.35)
+        for key in ("cmedians", "cmins", "cmaxes", "cbars"):
+            if key in parts:
+                parts[key].set_color(colors[planner])
         ax.text(
             x,
             float(np.max(data)),
@@ -247,6 +250,7 @@ def _selection_figure(path: Path, view_rows: Rows) -> None:
             fontsize=7,
         )
     ax.set_xticks(range(len(planners)), planners)
+    ax.margins(y=0.18)
     ax.set_ylabel("selection time per view request (ms)")
     ax.set_title("distribution of selection times", fontsize=10)
     ax.grid(axis="y", alpha=0.3)
