@@ -7,10 +7,12 @@
 //!
 //! Modules:
 //! - [`error`]: the one error type and argument checks shared by every module.
+//! - [`sphere_fit`]: RANSAC multi-sphere fitting (local 4-point samples, LM refinement).
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
 // -- modules (one line each; keep sorted) --
+pub mod sphere_fit;
 
 pub use error::{NbvError, Result};
 
