@@ -14,14 +14,17 @@
 //!    the inliers with the same thin band after each fit. The first refined sphere that passes the
 //!    radius gate, has `min_inliers` inliers and whose inliers span a cap at least
 //!    [`MIN_CAP_HALF_ANGLE_RAD`] wide (a narrower patch cannot fix the radius; it is how noise and
-//!    flat leaves would invent spheres) is **accepted** and its inliers are removed.
+//!    flat leaves would invent spheres) and that passes a **contrast test** (the shells of the
+//!    band's thickness on either side hold at most [`MAX_CONTRAST_RATIO`] points per inlier, so a
+//!    sphere through uniform noise or leftovers of an accepted sphere is rejected) is **accepted**
+//!    and its inliers are removed.
 //!
 //! Rounds repeat until no hypothesis yields an acceptable sphere or `max_spheres` are found.
 //! Hypotheses are drawn in batches of [`BATCH`]; a round stops after two batches that do not
 //! improve the best inlier count (or after `max_hypotheses_per_round`).
 //!
 //! **Determinism.** Hypothesis `h` of round `k` draws from its own `ChaCha8Rng` stream
-//! (`seed`, stream `k · 2³² + h`), and the best is chosen by (count, lowest index), so a batch
+//! (`seed`, stream `k · 2⁴⁰ + attempt · 2³² + h`), and the best is chosen by (count, lowest index), so a batch
 //! evaluated in parallel with rayon gives bit-identical results for any thread count. Batches run
 //! in parallel only when the cloud has at least [`PARALLEL_MIN_POINTS`] points (below that the
 //! thread hand-off costs more than it saves; measured in `benches/sphere_fit.rs`).
@@ -55,12 +58,18 @@ pub const PARALLEL_MIN_POINTS: usize = 6_000;
 /// has `R = 0.5`.
 pub const MIN_CAP_HALF_ANGLE_RAD: f64 = 25.0 * std::f64::consts::PI / 180.0;
 
+/// Most points in the side shells (plus claimed points in the band) per inlier; see
+/// `Fitter::is_a_surface`.
+pub const MAX_CONTRAST_RATIO: f64 = 0.5;
+
 /// Refinement rounds (fit, then re-select inliers) per accepted sphere.
 const REFINE_ROUNDS: usize = 6;
 /// Levenberg–Marquardt iterations per refinement round.
 const LM_ITERATIONS: usize = 30;
 /// Refined candidates tried per fitting round before giving up on that round.
-const CANDIDATES_PER_ROUND: usize = 6;
+const CANDIDATES_PER_ROUND: usize = 12;
+/// Hypothesis batches a round tries (each with fresh streams) before fitting stops.
+const ROUND_ATTEMPTS: u32 = 2;
 /// Attempts to draw each of the three neighbours of a seed point.
 const NEIGHBOUR_ATTEMPTS: usize = 24;
 
@@ -363,11 +372,17 @@ impl<'a> Fitter<'a> {
         }
     }
 
-    /// One round: returns the accepted sphere (and claims its inliers) or `None` to stop.
+    /// One round: returns the accepted sphere (and claims its inliers) or `None` to stop. A round
+    /// whose hypotheses give no acceptable sphere is retried with fresh streams
+    /// ([`ROUND_ATTEMPTS`] in all) before fitting stops.
     fn round(&mut self, round: u32) -> Option<Sphere> {
         if self.active_list.len() < self.params.min_inliers {
             return None;
         }
+        (0..ROUND_ATTEMPTS).find_map(|attempt| self.attempt(round, attempt))
+    }
+
+    fn attempt(&mut self, round: u32, attempt: u32) -> Option<Sphere> {
         let max_h = self.params.max_hypotheses_per_round;
         let mut hypotheses: Vec<(usize, Hypothesis)> = Vec::new();
         let mut best = 0usize;
@@ -378,11 +393,11 @@ impl<'a> Fitter<'a> {
             let batch: Vec<(usize, Option<Hypothesis>)> = if self.parallel {
                 (start..end)
                     .into_par_iter()
-                    .map(|h| (h, self.hypothesis(round, h)))
+                    .map(|h| (h, self.hypothesis(round, attempt, h)))
                     .collect()
             } else {
                 (start..end)
-                    .map(|h| (h, self.hypothesis(round, h)))
+                    .map(|h| (h, self.hypothesis(round, attempt, h)))
                     .collect()
             };
             let batch_best = batch
@@ -405,36 +420,44 @@ impl<'a> Fitter<'a> {
         // Most inliers first; ties to the lowest hypothesis index (deterministic).
         hypotheses.retain(|(_, h)| h.count >= self.params.min_inliers);
         hypotheses.sort_by(|(ia, a), (ib, b)| b.count.cmp(&a.count).then(ia.cmp(ib)));
-        let mut tried: Vec<(Point3<f64>, f64)> = Vec::new();
+        let mut tried: Vec<Point3<f64>> = Vec::new();
+        let mut refined = 0usize;
         for (_, h) in hypotheses {
-            if tried.len() >= CANDIDATES_PER_ROUND {
+            if refined >= CANDIDATES_PER_ROUND {
                 break;
             }
-            // Skip hypotheses that duplicate one already refined and rejected.
-            let tol = 2.0 * self.params.inlier_threshold_m;
-            if tried
-                .iter()
-                .any(|(c, r)| (c - h.center).norm() < tol && (r - h.radius).abs() < tol)
-            {
+            // Skip hypotheses near one already refined and rejected: centres of two different
+            // apples are at least 2 r_min apart, so this never skips another apple.
+            let tol = 0.5 * self.params.radius_range_m.0;
+            if tried.iter().any(|c| (c - h.center).norm() < tol) {
                 continue;
             }
-            tried.push((h.center, h.radius));
-            if let Some(sphere) = self.refine_and_check(h) {
-                self.claim(&sphere);
-                return Some(sphere);
+            tried.push(h.center);
+            refined += 1;
+            match self.refine_and_check(h) {
+                Ok(sphere) => {
+                    self.claim(&sphere);
+                    return Some(sphere);
+                }
+                Err(Some(refined)) => tried.push(refined),
+                Err(None) => {}
             }
         }
         None
     }
 
-    /// Hypothesis `h` of round `round`, from its own RNG stream.
-    fn hypothesis(&self, round: u32, h: usize) -> Option<Hypothesis> {
+    /// Hypothesis `h` of attempt `attempt` of round `round`, from its own RNG stream.
+    fn hypothesis(&self, round: u32, attempt: u32, h: usize) -> Option<Hypothesis> {
         let mut rng = self.base_rng.clone();
-        rng.set_stream((u64::from(round) << 32) | (h as u64 & 0xFFFF_FFFF));
+        let stream =
+            (u64::from(round) << 40) | (u64::from(attempt & 0xFF) << 32) | (h as u64 & 0xFFFF_FFFF);
+        rng.set_stream(stream);
         let (r_min, r_max) = self.params.radius_range_m;
         let seed_pos = self.active_list[rng.gen_range(0..self.active_list.len())];
         let seed = self.grid.points[seed_pos];
-        let reach = 2.0 * r_max;
+        // Neighbourhood radius, log-uniform in [r_min, 2 r_max]: small neighbourhoods keep the
+        // sample on one apple when apples crowd, large ones condition the solve on wide caps.
+        let reach = r_min * (2.0 * r_max / r_min).powf(rng.gen::<f64>());
         let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(32);
         let mut total = 0usize;
         self.grid.for_each_range(&seed, reach, |r| {
@@ -529,20 +552,22 @@ impl<'a> Fitter<'a> {
         out
     }
 
-    fn refine_and_check(&self, h: Hypothesis) -> Option<Sphere> {
+    /// Refines `h` and checks the result: `Ok` to accept, `Err(Some(centre))` when a refined sphere
+    /// failed a check, `Err(None)` when refinement itself failed.
+    fn refine_and_check(&self, h: Hypothesis) -> Result<Sphere, Option<Point3<f64>>> {
         let (r_min, r_max) = self.params.radius_range_m;
         let mut center = h.center;
         let mut radius = h.radius;
         let mut inliers = self.inliers(&center, radius);
         for _ in 0..REFINE_ROUNDS {
             if inliers.len() < 4 {
-                return None;
+                return Err(None);
             }
             let pts: Vec<Point3<f64>> = inliers.iter().map(|&k| self.grid.points[k]).collect();
-            let (c, r) = refine_sphere(&pts, center, radius)?;
+            let (c, r) = refine_sphere(&pts, center, radius).ok_or(None)?;
             // A sphere that leaves the gate while refining is not an apple; stop early.
             if r > 2.0 * r_max {
-                return None;
+                return Err(None);
             }
             center = c;
             radius = r;
@@ -554,7 +579,7 @@ impl<'a> Fitter<'a> {
             }
         }
         if radius < r_min || radius > r_max || inliers.len() < self.params.min_inliers {
-            return None;
+            return Err(Some(center));
         }
         let mut mean_dir = Vector3::zeros();
         let mut sq = 0.0;
@@ -568,18 +593,44 @@ impl<'a> Fitter<'a> {
         }
         let resultant = mean_dir.norm() / inliers.len() as f64;
         if resultant > 0.5 * (1.0 + MIN_CAP_HALF_ANGLE_RAD.cos()) {
-            return None;
+            return Err(Some(center));
+        }
+        if !self.is_a_surface(&center, radius, inliers.len()) {
+            return Err(Some(center));
         }
         let rms_m = (sq / inliers.len() as f64).sqrt();
         let mut inlier_indices: Vec<usize> = inliers.iter().map(|&k| self.grid.order[k]).collect();
         inlier_indices.sort_unstable();
-        let _ = &inliers;
-        Some(Sphere {
+        Ok(Sphere {
             center,
             radius,
             inlier_indices,
             rms_m,
         })
+    }
+
+    /// The contrast test: a real surface concentrates its points in the band. Counts the points
+    /// (claimed or not) in the two shells of the band's thickness on either side of it
+    /// (`t < |e| ≤ 3t`) plus the already-claimed points inside the band; the sphere passes when
+    /// that is at most [`MAX_CONTRAST_RATIO`] times its inlier count. Uniform noise puts twice as
+    /// many points into the side shells as into the band, and a "ghost" sphere hugging an accepted
+    /// one meets that one's claimed points; a real apple with 1 mm noise has ~1 % of its points
+    /// there.
+    fn is_a_surface(&self, center: &Point3<f64>, radius: f64, n_inliers: usize) -> bool {
+        let t = self.params.inlier_threshold_m;
+        let (lo, hi) = self.band(radius);
+        let outer_lo = (radius - 3.0 * t).max(0.0);
+        let (outer_lo, outer_hi) = (outer_lo * outer_lo, (radius + 3.0 * t) * (radius + 3.0 * t));
+        let mut contrast = 0usize;
+        self.grid.for_each_range(center, radius + 3.0 * t, |r| {
+            for k in r {
+                let d = (self.grid.points[k] - center).norm_squared();
+                let in_band = d >= lo && d <= hi;
+                let in_shells = !in_band && d >= outer_lo && d <= outer_hi;
+                contrast += usize::from(in_shells || (in_band && !self.active[k]));
+            }
+        });
+        (contrast as f64) <= MAX_CONTRAST_RATIO * n_inliers as f64
     }
 
     /// Removes the sphere's inliers from the unclaimed points.
