@@ -4,9 +4,12 @@ The geometry (occupancy map, RANSAC sphere fitting, hemisphere-octant bins, view
 Rust core, `applenbv._core`; the simulated world, the episode loop and the command line are Python.
 """
 
-from applenbv._core import NbvError, __version__
+from applenbv._core import NbvError, Sphere, __version__, fit_spheres, sphere_labels
 
 __all__ = [
     "NbvError",
+    "Sphere",
     "__version__",
+    "fit_spheres",
+    "sphere_labels",
 ]
