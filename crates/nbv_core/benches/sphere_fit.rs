@@ -2,6 +2,7 @@
 //! side, 1 mm noise, reduced to 1 cm voxel means, plus 10 % uniform outliers (the same cloud as
 //! `benches/bench_sphere_fit.py`). Also times the serial and the two-thread path on a cloud
 //! 8 times denser, to justify `PARALLEL_MIN_POINTS`.
+#![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
 use std::collections::BTreeMap;
 use std::hint::black_box;

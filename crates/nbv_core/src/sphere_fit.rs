@@ -261,7 +261,8 @@ pub fn sphere_through(p: [Point3<f64>; 4]) -> Option<(Point3<f64>, f64)> {
     }
     let a = Matrix3::from_rows(&[q[0].transpose(), q[1].transpose(), q[2].transpose()]) * 2.0;
     let det = a.determinant();
-    if !(det.abs() >= 1e-3 * 8.0 * norms[0] * norms[1] * norms[2]) {
+    // `is_nan` keeps a NaN determinant out, as the comparison alone would let it through.
+    if det.is_nan() || det.abs() < 1e-3 * 8.0 * norms[0] * norms[1] * norms[2] {
         return None;
     }
     let b = Vector3::new(
@@ -645,6 +646,7 @@ impl<'a> Fitter<'a> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests: a failed unwrap is a failed test
 mod tests {
     use super::*;
 

@@ -1,6 +1,7 @@
 //! Properties of `sphere_fit::fit_spheres` on seeded synthetic clouds (issue 3, "How it is
 //! checked"): recovery of several apples from visible-side-only samples with noise and outliers,
 //! quarter caps, determinism across seeds and thread counts, and degenerate inputs.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a failed unwrap is a failed test
 
 use nalgebra::{Point3, Vector3};
 use nbv_core::sphere_fit::{fit_spheres, sphere_labels, FitParams, Sphere};

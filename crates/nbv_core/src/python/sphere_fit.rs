@@ -1,7 +1,7 @@
 //! Bindings of [`crate::sphere_fit`]: `fit_spheres`, `Sphere`, `sphere_labels`.
 
 use nalgebra::Point3;
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyAny, PyBool};
