@@ -1,7 +1,7 @@
 //! Criterion bench of `fit_spheres` on a seed-sized map: 5 apples of radius 4.87 cm seen from one
 //! side, 1 mm noise, reduced to 1 cm voxel means, plus 10 % uniform outliers (the same cloud as
-//! `benches/bench_sphere_fit.py`). Also times the serial and the two-thread path on a cloud
-//! 8 times denser, to justify `PARALLEL_MIN_POINTS`.
+//! `benches/bench_sphere_fit.py`). Also times one against two rayon threads on the same apples
+//! at 2 mm voxels (~32k points, above `PARALLEL_MIN_POINTS`), to justify that threshold.
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
 use std::collections::BTreeMap;
@@ -75,14 +75,14 @@ fn bench(c: &mut Criterion) {
             b.iter(|| fit_spheres(black_box(&cloud), &params, 0));
         },
     );
-    let dense = seed_like_cloud(0.0035, 2);
+    let dense = seed_like_cloud(0.002, 2);
     let n = dense.len();
     for threads in [1usize, 2] {
         let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(threads).build() else {
             continue;
         };
         c.bench_function(
-            &format!("fit_spheres 3.5 mm voxels ({n} points), {threads} thread(s)"),
+            &format!("fit_spheres 2 mm voxels ({n} points), {threads} thread(s)"),
             |b| {
                 pool.install(|| b.iter(|| fit_spheres(black_box(&dense), &params, 0)));
             },

@@ -2,7 +2,7 @@
 //!
 //! The number of spheres is unknown and the cloud holds outliers (leaves, noise). Each round:
 //! 1. **Local minimal samples.** A hypothesis draws a seed point uniformly among the points not yet
-//!    claimed, then three more within `2 · r_max` of it (a uniform grid of cell edge `r_max` answers
+//!    claimed, then three more within `2 · r_max` of it (a uniform grid of cell edge `r_max / 2` answers
 //!    the neighbour query), each at least `r_min / 2` from the ones already drawn.
 //! 2. **Exact 4-point solve** of the sphere through them (a 3×3 linear system in coordinates
 //!    relative to the first point). Near-degenerate samples (repeated, collinear, coplanar points)
@@ -21,7 +21,7 @@
 //!
 //! Rounds repeat until no hypothesis yields an acceptable sphere or `max_spheres` are found.
 //! Hypotheses are drawn in batches of [`BATCH`]; a round stops after two batches that do not
-//! improve the best inlier count (or after `max_hypotheses_per_round`).
+//! raise the best inlier count by more than 5 % (or after `max_hypotheses_per_round`).
 //!
 //! **Determinism.** Hypothesis `h` of round `k` draws from its own `ChaCha8Rng` stream
 //! (`seed`, stream `k · 2⁴⁰ + attempt · 2³² + h`), and the best is chosen by (count, lowest index), so a batch
@@ -45,10 +45,15 @@ use crate::error::{NbvError, Result};
 use grid::Grid;
 
 /// Hypotheses drawn (and evaluated, possibly in parallel) at a time.
-pub const BATCH: usize = 32;
+pub const BATCH: usize = 16;
 
 /// Clouds with at least this many points evaluate each batch of hypotheses with rayon.
-pub const PARALLEL_MIN_POINTS: usize = 6_000;
+///
+/// Measured with `cargo bench --bench sphere_fit` on a shared 2-core machine: the seed-sized map
+/// (1.4k points, ~1 ms) is all serial; at 12k points two threads gave 5.7-11.4 ms against
+/// 7.4 ms serial and at 32k 13.6-13.9 ms against 13.3-15.6 ms, i.e. no clear gain (the
+/// refinement, which is serial, dominates), so only large clouds take the parallel path.
+pub const PARALLEL_MIN_POINTS: usize = 20_000;
 
 /// A sphere's inliers must span a cap of at least this half-angle (25°).
 ///
@@ -92,8 +97,8 @@ pub struct FitParams {
     pub min_inliers: usize,
     /// Stop after this many spheres (`None`: no limit). Must be ≥ 1 when given.
     pub max_spheres: Option<usize>,
-    /// Upper bound on hypotheses per round. Default `256` (8 batches of [`BATCH`]); a round usually
-    /// stops earlier, after two batches without improvement. Must be ≥ 1.
+    /// Upper bound on hypotheses per round. Default `256` (16 batches of [`BATCH`]); a round usually
+    /// stops earlier, after two batches without a gain of over 5 %. Must be ≥ 1.
     pub max_hypotheses_per_round: usize,
 }
 
@@ -362,7 +367,8 @@ struct Hypothesis {
 
 impl<'a> Fitter<'a> {
     fn new(points: &[Point3<f64>], params: &'a FitParams, seed: u64) -> Self {
-        let grid = Grid::new(points, params.radius_range_m.1);
+        // Cells of r_max / 2: an inlier count visits ~(2 r + 2 t + cell)³, not (3 r_max)³.
+        let grid = Grid::new(points, 0.5 * params.radius_range_m.1);
         Self {
             params,
             active: vec![true; points.len()],
@@ -407,7 +413,8 @@ impl<'a> Fitter<'a> {
                 .max()
                 .unwrap_or(0);
             hypotheses.extend(batch.into_iter().filter_map(|(i, h)| h.map(|h| (i, h))));
-            if batch_best > best {
+            // Only a clear gain (over 5 %) counts as progress; small gains are the refinement's job.
+            if batch_best * 20 > best * 21 {
                 best = batch_best;
                 stale = 0;
             } else {
@@ -459,11 +466,13 @@ impl<'a> Fitter<'a> {
         // Neighbourhood radius, log-uniform in [r_min, 2 r_max]: small neighbourhoods keep the
         // sample on one apple when apples crowd, large ones condition the solve on wide caps.
         let reach = r_min * (2.0 * r_max / r_min).powf(rng.gen::<f64>());
-        let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(32);
+        // The box's row ranges with their running totals: a uniform draw in 0..total maps to a
+        // point by binary search.
+        let mut ranges: Vec<(usize, usize)> = Vec::with_capacity(96); // (cumulative end, start)
         let mut total = 0usize;
         self.grid.for_each_range(&seed, reach, |r| {
             total += r.len();
-            ranges.push(r);
+            ranges.push((total, r.start));
         });
         if total < 4 {
             return None;
@@ -473,18 +482,16 @@ impl<'a> Fitter<'a> {
         for slot in 1..4 {
             let mut found = false;
             for _ in 0..NEIGHBOUR_ATTEMPTS {
-                let mut k = rng.gen_range(0..total);
-                let pos = ranges
-                    .iter()
-                    .find_map(|r| {
-                        if k < r.len() {
-                            Some(r.start + k)
-                        } else {
-                            k -= r.len();
-                            None
-                        }
-                    })
-                    .unwrap_or(seed_pos);
+                let k = rng.gen_range(0..total);
+                let row = ranges.partition_point(|&(end, _)| end <= k);
+                let Some(&(_, start)) = ranges.get(row) else {
+                    continue;
+                };
+                let row_begin = row
+                    .checked_sub(1)
+                    .and_then(|r| ranges.get(r))
+                    .map_or(0, |r| r.0);
+                let pos = start + (k - row_begin);
                 if !self.active[pos] {
                     continue;
                 }

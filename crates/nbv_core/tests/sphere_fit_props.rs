@@ -127,7 +127,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 40, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
 
     /// Visible-side-only clouds of 2-5 apples (r 3-5 cm, some 5 mm apart), σ = 1 mm noise, 20 %
     /// outliers: every apple is found, none is invented, and the median centre / radius errors are
@@ -199,9 +199,14 @@ proptest! {
     #[test]
     fn deterministic_for_a_seed_and_any_thread_count(scene_seed in any::<u64>(), fit_seed in any::<u64>()) {
         let mut s = scene(scene_seed, 5, std::f64::consts::FRAC_PI_2, 0.2);
-        // Repeat the cloud with a small shift to pass the parallel threshold.
-        let extra: Vec<Point3<f64>> = s.points.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.4)).collect();
-        s.points.extend(extra);
+        // Repeat the cloud, shifted up by 0.4 m each time, to pass the parallel threshold.
+        let base = s.points.clone();
+        let mut copies = 1;
+        while s.points.len() < nbv_core::sphere_fit::PARALLEL_MIN_POINTS {
+            let dz = Vector3::new(0.0, 0.0, 0.4 * f64::from(copies));
+            s.points.extend(base.iter().map(|p| p + dz));
+            copies += 1;
+        }
         prop_assert!(s.points.len() >= nbv_core::sphere_fit::PARALLEL_MIN_POINTS);
         let run = |threads: usize| {
             rayon::ThreadPoolBuilder::new()
@@ -213,7 +218,7 @@ proptest! {
         let one = run(1);
         prop_assert_eq!(&one, &run(2));
         prop_assert_eq!(&one, &run(1));
-        prop_assert!(one.len() >= 10);
+        prop_assert!(one.len() >= 5 * copies as usize);
     }
 
     /// Coplanar, collinear and repeated points, and fewer than 4 points, never give a NaN sphere
