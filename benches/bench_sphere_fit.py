@@ -71,7 +71,7 @@ def ours(points: FloatArray) -> Fit:
 def seed_pipeline(points: FloatArray) -> Fit:
     """Open3D DBSCAN + pyransac3d per cluster with the seed's threshold schedule and gate."""
     import open3d as o3d
-    import pyransac3d
+    import pyransac3d  # type: ignore[import-untyped]
 
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     labels = np.asarray(cloud.cluster_dbscan(eps=0.05, min_points=10))
@@ -95,7 +95,7 @@ def numpy_ransac(
     hypotheses: int = 256,
     seed: int = 0,
 ) -> Fit:
-    """Vectorised sequential RANSAC with local sampling (the fastest pure-numpy design we found)."""
+    """Vectorised sequential RANSAC with local sampling, the same design as ours in numpy."""
     rng = np.random.default_rng(seed)
     r_min, r_max = radius_range_m
     active = np.ones(len(points), dtype=bool)
@@ -195,13 +195,18 @@ def main() -> None:
         ("seed: Open3D DBSCAN + pyransac3d (a)", seed_pipeline, args.repeats),
     ]
     ours_ms = None
-    print(f"{'pipeline':40} {'median ms':>10} {'ours/peer':>10} {'found':>6} {'invented':>9} "
-          f"{'centre err mm':>14}")
+    print(
+        f"{'pipeline':40} {'median ms':>10} {'ours/peer':>10} {'speed-up':>9} {'found':>6} "
+        f"{'invented':>9} {'centre err mm':>14}"
+    )
     for name, f, repeats in peers:
         ms = median_ms(f, points, repeats)
         ours_ms = ms if ours_ms is None else ours_ms
         found, invented, err = accuracy(f(points))
-        print(f"{name:40} {ms:10.3f} {ours_ms / ms:10.4f} {found:4d}/5 {invented:9d} {err:14.3f}")
+        print(
+            f"{name:40} {ms:10.3f} {ours_ms / ms:10.4f} {ms / ours_ms:8.1f}x {found:4d}/5 "
+            f"{invented:9d} {err:14.3f}"
+        )
 
 
 if __name__ == "__main__":
