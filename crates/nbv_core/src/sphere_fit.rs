@@ -49,10 +49,10 @@ pub const BATCH: usize = 16;
 
 /// Clouds with at least this many points evaluate each batch of hypotheses with rayon.
 ///
-/// Measured with `cargo bench --bench sphere_fit` on a shared 2-core machine: the seed-sized map
-/// (1.4k points, ~1 ms) is all serial; at 12k points two threads gave 5.7-11.4 ms against
-/// 7.4 ms serial and at 32k 13.6-13.9 ms against 13.3-15.6 ms, i.e. no clear gain (the
-/// refinement, which is serial, dominates), so only large clouds take the parallel path.
+/// Measured with `cargo bench --bench sphere_fit` on a shared, loaded 2-core machine: the
+/// seed-sized map (1.4k points, ~0.46 ms) stays serial; at 12k points two threads were within
+/// noise of one; at 32k points two threads take 9.4 ms against 10.2 ms serial (8 % faster: the
+/// hypotheses are cheap and the refinement, which is serial, dominates).
 pub const PARALLEL_MIN_POINTS: usize = 20_000;
 
 /// A sphere's inliers must span a cap of at least this half-angle (25°).
@@ -325,11 +325,16 @@ pub fn refine_sphere(
                 lambda *= 10.0;
                 continue;
             };
+            // A step below 1e-10 m changes nothing a caller can see: stop without the
+            // rounding-noise cost comparisons (and their damping retries).
+            if step.norm() <= 1e-10 {
+                break;
+            }
             let c_new = c + step.xyz();
             let r_new = r + step.w;
             let next = cost(&c_new, r_new);
             if next.is_finite() && next <= current {
-                let converged = step.norm() <= 1e-10 * (1.0 + r.abs());
+                let converged = current - next <= 1e-12 * current;
                 c = c_new;
                 r = r_new;
                 current = next;
