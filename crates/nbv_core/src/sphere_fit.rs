@@ -11,7 +11,8 @@
 //!    `|‖p − c‖ − r| ≤ inlier_threshold_m`, counted only in the grid cells around the sphere.
 //! 4. The best hypotheses (most inliers; ties to the lowest hypothesis index) are **refined** by
 //!    Levenberg–Marquardt on the geometric residuals `‖p − c‖ − r` over their inliers, re-selecting
-//!    the inliers with the same thin band after each fit. The first refined sphere that passes the
+//!    the inliers after each fit (with twice the band in the first two rounds, so a fit on a small
+//!    cap is not locked onto a wrong point of the centre/radius valley, then with the band itself). The first refined sphere that passes the
 //!    radius gate, has `min_inliers` inliers and whose inliers span a cap at least
 //!    [`MIN_CAP_HALF_ANGLE_RAD`] wide (a narrower patch cannot fix the radius; it is how noise and
 //!    flat leaves would invent spheres) and that passes a **contrast test** (the shells of the
@@ -68,7 +69,9 @@ pub const MIN_CAP_HALF_ANGLE_RAD: f64 = 25.0 * std::f64::consts::PI / 180.0;
 pub const MAX_CONTRAST_RATIO: f64 = 0.5;
 
 /// Refinement rounds (fit, then re-select inliers) per accepted sphere.
-const REFINE_ROUNDS: usize = 6;
+const REFINE_ROUNDS: usize = 8;
+/// Of those, the first rounds select inliers with twice the band (see `refine_and_check`).
+const WIDE_ROUNDS: usize = 2;
 /// Levenberg–Marquardt iterations per refinement round.
 const LM_ITERATIONS: usize = 30;
 /// Refined candidates tried per fitting round before giving up on that round.
@@ -531,7 +534,11 @@ impl<'a> Fitter<'a> {
     }
 
     fn band(&self, radius: f64) -> (f64, f64) {
-        let t = self.params.inlier_threshold_m;
+        self.band_of(radius, self.params.inlier_threshold_m)
+    }
+
+    fn band_of(&self, radius: f64, t: f64) -> (f64, f64) {
+        let _ = self;
         let lo = (radius - t).max(0.0);
         (lo * lo, (radius + t) * (radius + t))
     }
@@ -551,17 +558,21 @@ impl<'a> Fitter<'a> {
 
     /// Sorted positions of the active points in the band of `(center, radius)`.
     fn inliers(&self, center: &Point3<f64>, radius: f64) -> Vec<usize> {
-        let (lo, hi) = self.band(radius);
+        self.inliers_within(center, radius, self.params.inlier_threshold_m)
+    }
+
+    /// Sorted positions of the active points within `t` of the surface of `(center, radius)`.
+    fn inliers_within(&self, center: &Point3<f64>, radius: f64, t: f64) -> Vec<usize> {
+        let (lo, hi) = self.band_of(radius, t);
         let mut out = Vec::new();
-        self.grid
-            .for_each_range(center, radius + self.params.inlier_threshold_m, |r| {
-                for k in r {
-                    let d = (self.grid.points[k] - center).norm_squared();
-                    if self.active[k] && d >= lo && d <= hi {
-                        out.push(k);
-                    }
+        self.grid.for_each_range(center, radius + t, |r| {
+            for k in r {
+                let d = (self.grid.points[k] - center).norm_squared();
+                if self.active[k] && d >= lo && d <= hi {
+                    out.push(k);
                 }
-            });
+            }
+        });
         out
     }
 
@@ -571,8 +582,14 @@ impl<'a> Fitter<'a> {
         let (r_min, r_max) = self.params.radius_range_m;
         let mut center = h.center;
         let mut radius = h.radius;
-        let mut inliers = self.inliers(&center, radius);
-        for _ in 0..REFINE_ROUNDS {
+        // The first rounds select with a doubled band: on a small cap the centre and radius trade
+        // off along a flat valley, and a thin band can lock onto a wrong point of it; seeing the
+        // whole cap pulls the fit back. The last rounds use the real band, so the result never
+        // keeps a neighbour's points.
+        let t = self.params.inlier_threshold_m;
+        let band_for = |round: usize| if round < WIDE_ROUNDS { 2.0 * t } else { t };
+        let mut inliers = self.inliers_within(&center, radius, band_for(0));
+        for round in 0..REFINE_ROUNDS {
             if inliers.len() < 4 {
                 return Err(None);
             }
@@ -584,8 +601,8 @@ impl<'a> Fitter<'a> {
             }
             center = c;
             radius = r;
-            let next = self.inliers(&center, radius);
-            let stable = next == inliers;
+            let next = self.inliers_within(&center, radius, band_for(round + 1));
+            let stable = next == inliers && round + 1 >= WIDE_ROUNDS;
             inliers = next;
             if stable {
                 break;
