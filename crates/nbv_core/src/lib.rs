@@ -10,12 +10,14 @@
 //! - [`bins`]: hemisphere-octant bins (16 per apple) and their centre directions.
 //! - [`planner`]: next-best-view selection with apple identities and visited bins across calls.
 //! - [`views`]: look-at rotations, the view for a bin and the reachability clamps.
+//! - [`sphere_fit`]: RANSAC multi-sphere fitting (local 4-point samples, LM refinement).
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
 // -- modules (one line each; keep sorted) --
 pub mod bins;
 pub mod planner;
+pub mod sphere_fit;
 pub mod views;
 
 pub use error::{NbvError, Result};

@@ -10,6 +10,7 @@ pub(crate) mod arrays;
 pub(crate) mod errors;
 // -- binding submodules (one line each; keep sorted) --
 mod planning;
+mod sphere_fit;
 
 #[pymodule]
 #[pyo3(name = "_core")]
@@ -18,5 +19,6 @@ fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     // -- register calls (one line each; keep sorted) --
     planning::register(m)?;
+    sphere_fit::register(m)?;
     Ok(())
 }
