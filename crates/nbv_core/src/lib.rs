@@ -7,10 +7,13 @@
 //!
 //! Modules:
 //! - [`error`]: the one error type and argument checks shared by every module.
+//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by parallel
+//!   3-D DDA ray casting with OctoMap's rule; queries, unknown-voxel counts along rays, save/load.
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
 // -- modules (one line each; keep sorted) --
+pub mod voxel_map;
 
 pub use error::{NbvError, Result};
 
