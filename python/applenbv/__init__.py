@@ -4,9 +4,11 @@ The geometry (occupancy map, RANSAC sphere fitting, hemisphere-octant bins, view
 Rust core, `applenbv._core`; the simulated world, the episode loop and the command line are Python.
 """
 
-from applenbv._core import NbvError, __version__
+from applenbv._core import NbvError, ScanStats, VoxelMap, __version__
 
 __all__ = [
     "NbvError",
+    "ScanStats",
+    "VoxelMap",
     "__version__",
 ]

@@ -6,14 +6,14 @@
 //! limited to `|key| <= 2^30` on every axis ([`KEY_LIMIT`]; ±10,737 km at 1 cm), so that ray
 //! traversal can never overflow; a point outside that range is refused with
 //! [`NbvError::InvalidArgument`] when inserted and reported as unknown when queried. Only
-//! observed voxels are stored, in a hash map (`rustc-hash`'s Fx hasher) from key to log-odds;
+//! observed voxels are stored, in a hash map (with [`KeyHasher`]) from key to log-odds;
 //! every output built from it is sorted by key (lexicographic `x`, then `y`, then `z`).
 //!
 //! # Update (as OctoMap's `insertPointCloud`)
 //! Each voxel holds the log-odds `l = ln(p / (1 - p))` of being occupied, starting at 0 (p = 0.5)
 //! when first observed, stored as `f32` like OctoMap. One scan ([`VoxelMap::insert_scan`]):
-//! - casts a ray from the sensor origin to every endpoint with a 3-D DDA (Amanatides–Woo, see the
-//!   `ray` submodule); the voxels the ray passes through *before* the endpoint voxel (the origin's
+//! - casts a ray from the sensor origin to every endpoint with a 3-D DDA (Amanatides–Woo, walked slab by slab along the
+//!   dominant axis, see the `ray` submodule); the voxels the ray passes through *before* the endpoint voxel (the origin's
 //!   voxel included, unless it is the endpoint's) go into the scan's *miss set*, the endpoint
 //!   voxel into its *hit set*;
 //! - with `max_range_m`, a ray longer than the range is cut at `origin + max_range_m · direction`;
@@ -63,12 +63,70 @@ mod io;
 mod ray;
 
 use rayon::prelude::*;
-use rustc_hash::{FxHashMap, FxHashSet};
+use std::collections::{HashMap, HashSet};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::error::{check_finite3, check_positive, NbvError, Result};
 
 /// A voxel's integer coordinates: `floor(coordinate / voxel_size_m)` per axis.
 pub type VoxelKey = [i32; 3];
+
+/// A fast hasher for [`VoxelKey`]s: multiply-rotate over the key's words, finished with
+/// MurmurHash3's 64-bit avalanche so that neighbouring keys land in unrelated buckets. (FxHash's
+/// weaker finish made inserting millions of keys in key order ~20x slower through probe
+/// clustering; measured with the criterion bench.)
+#[derive(Debug, Default, Clone, Copy)]
+pub struct KeyHasher(u64);
+
+impl KeyHasher {
+    #[inline]
+    fn add(&mut self, v: u64) {
+        self.0 = (self.0 ^ v)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .rotate_left(29);
+    }
+}
+
+impl Hasher for KeyHasher {
+    #[inline]
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0_u8; 8];
+            if let Some(dst) = word.get_mut(..chunk.len()) {
+                dst.copy_from_slice(chunk);
+            }
+            self.add(u64::from_le_bytes(word));
+        }
+    }
+
+    #[inline]
+    fn write_u64(&mut self, v: u64) {
+        self.add(v);
+    }
+
+    #[inline]
+    fn write_usize(&mut self, v: usize) {
+        self.add(v as u64);
+    }
+
+    #[inline]
+    fn write_i32(&mut self, v: i32) {
+        self.add(u64::from(v as u32));
+    }
+
+    #[inline]
+    fn finish(&self) -> u64 {
+        let mut h = self.0;
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
+        h ^ (h >> 33)
+    }
+}
+
+type KeyMap<V> = HashMap<VoxelKey, V, BuildHasherDefault<KeyHasher>>;
+type KeySet = HashSet<VoxelKey, BuildHasherDefault<KeyHasher>>;
 
 /// Largest allowed `|key|` on any axis (2^30), so traversal arithmetic never overflows.
 pub const KEY_LIMIT: i32 = 1 << 30;
@@ -165,10 +223,7 @@ impl VoxelMapParams {
         if self.max_voxels == 0 || self.max_voxels > MAX_VOXELS_LIMIT {
             return Err(NbvError::invalid(
                 "max_voxels",
-                format!(
-                    "must be in 1..={MAX_VOXELS_LIMIT}, got {}",
-                    self.max_voxels
-                ),
+                format!("must be in 1..={MAX_VOXELS_LIMIT}, got {}", self.max_voxels),
             ));
         }
         Ok(())
@@ -238,7 +293,7 @@ pub struct VoxelMap {
     clamp_min_log: f32,
     clamp_max_log: f32,
     threshold_log: f32,
-    cells: FxHashMap<VoxelKey, Cell>,
+    cells: KeyMap<Cell>,
     endpoints: Vec<EndpointStats>,
 }
 
@@ -321,7 +376,7 @@ impl VoxelMap {
             clamp_min_log: logit(params.clamp_min),
             clamp_max_log: logit(params.clamp_max),
             threshold_log: logit(params.occupancy_threshold),
-            cells: FxHashMap::default(),
+            cells: KeyMap::default(),
             endpoints: Vec::new(),
         })
     }
@@ -390,7 +445,7 @@ impl VoxelMap {
 
     /// Removes every voxel (and frees the memory); the parameters stay.
     pub fn clear(&mut self) {
-        self.cells = FxHashMap::default();
+        self.cells = KeyMap::default();
         self.endpoints = Vec::new();
     }
 
@@ -504,7 +559,8 @@ impl VoxelMap {
             what,
             needed: format!("{voxels} voxels for the ray of row {row}"),
             limit: format!("max_voxels = {}", self.params.max_voxels),
-            hint: "raise max_voxels, use a larger voxel_size_m or a max_range_m, or drop far points",
+            hint:
+                "raise max_voxels, use a larger voxel_size_m or a max_range_m, or drop far points",
         }
     }
 
@@ -612,7 +668,8 @@ impl VoxelMap {
                     self.cells.len()
                 ),
                 limit: format!("max_voxels = {}", self.params.max_voxels),
-                hint: "raise max_voxels, use a larger voxel_size_m or a max_range_m, or clear the map",
+                hint:
+                    "raise max_voxels, use a larger voxel_size_m or a max_range_m, or clear the map",
             });
         }
 
@@ -699,13 +756,22 @@ impl VoxelMap {
                     .par_chunks(chunk_len)
                     .map(|chunk| {
                         let mut bits = vec![0_u64; words];
+                        let mut set = |k: VoxelKey| {
+                            let i = kbox.index(k);
+                            if let Some(w) = bits.get_mut(i >> 6) {
+                                *w |= 1 << (i & 63);
+                            }
+                        };
                         for (_, r) in chunk {
-                            ray::traverse(origin, r.end, key_origin, r.key_end, vs, false, |k| {
-                                let i = kbox.index(k);
-                                if let Some(w) = bits.get_mut(i >> 6) {
-                                    *w |= 1 << (i & 63);
-                                }
-                            });
+                            if r.hit {
+                                // The end voxel is a hit and leaves the miss set later anyway,
+                                // so the faster inclusive slab walk gives the same set.
+                                ray::walk(origin, r.end, key_origin, r.key_end, vs, true, &mut set);
+                            } else {
+                                ray::walk(
+                                    origin, r.end, key_origin, r.key_end, vs, false, &mut set,
+                                );
+                            }
                         }
                         bits
                     })
@@ -730,22 +796,26 @@ impl VoxelMap {
             }
             _ => {
                 let limit = self.params.max_voxels as usize;
-                let sets: Vec<FxHashSet<VoxelKey>> = rays
+                let sets: Vec<KeySet> = rays
                     .par_chunks(chunk_len)
                     .map(|chunk| {
-                        let mut set = FxHashSet::default();
+                        let mut set = KeySet::default();
                         for (row, r) in chunk {
-                            ray::traverse(origin, r.end, key_origin, r.key_end, vs, false, |k| {
+                            ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
                                 set.insert(k);
                             });
                             if set.len() > limit {
-                                return Err(self.ray_limit_error("the voxel map", *row, set.len() as u64));
+                                return Err(self.ray_limit_error(
+                                    "the voxel map",
+                                    *row,
+                                    set.len() as u64,
+                                ));
                             }
                         }
                         Ok(set)
                     })
                     .collect::<Result<_>>()?;
-                let mut union: FxHashSet<VoxelKey> = FxHashSet::default();
+                let mut union: KeySet = KeySet::default();
                 for set in sets {
                     union.extend(set);
                     if union.len() > limit {
@@ -802,7 +872,7 @@ impl VoxelMap {
             .with_min_len(256)
             .map(|(&p, &key)| {
                 let mut unknown = 0_u64;
-                ray::traverse(origin, p, key_origin, key, vs, true, |k| {
+                ray::walk(origin, p, key_origin, key, vs, true, |k| {
                     unknown += u64::from(!self.cells.contains_key(&k));
                 });
                 unknown
@@ -1030,7 +1100,11 @@ mod tests {
         let mut m = map(0.1);
         let s = m
             .insert_scan(
-                &[[f64::NAN, 0.0, 0.0], [0.35, 0.05, 0.05], [f64::INFINITY, 0.0, 0.0]],
+                &[
+                    [f64::NAN, 0.0, 0.0],
+                    [0.35, 0.05, 0.05],
+                    [f64::INFINITY, 0.0, 0.0],
+                ],
                 [0.05, 0.05, 0.05],
                 None,
             )
@@ -1064,7 +1138,12 @@ mod tests {
         let c = m
             .count_unknown_along_rays(
                 [0.05, 0.05, 0.05],
-                &[[0.35, 0.05, 0.05], [0.55, 0.05, 0.05], [0.05, 0.05, 0.05], [0.05, 0.35, 0.05]],
+                &[
+                    [0.35, 0.05, 0.05],
+                    [0.55, 0.05, 0.05],
+                    [0.05, 0.05, 0.05],
+                    [0.05, 0.35, 0.05],
+                ],
             )
             .unwrap();
         assert_eq!(c, vec![0, 2, 0, 3]);

@@ -9,6 +9,7 @@ use pyo3::prelude::*;
 pub(crate) mod arrays;
 pub(crate) mod errors;
 // -- binding submodules (one line each; keep sorted) --
+mod voxel_map;
 
 #[pymodule]
 #[pyo3(name = "_core")]
@@ -16,5 +17,6 @@ fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     // -- register calls (one line each; keep sorted) --
+    voxel_map::register(m)?;
     Ok(())
 }

@@ -2,9 +2,7 @@
 
 use std::path::Path;
 
-use rustc_hash::FxHashMap;
-
-use super::{Cell, EndpointStats, VoxelKey, VoxelMap, VoxelMapParams, KEY_LIMIT, NO_STATS};
+use super::{Cell, EndpointStats, KeyMap, VoxelKey, VoxelMap, VoxelMapParams, KEY_LIMIT, NO_STATS};
 use crate::error::{NbvError, Result};
 
 const MAGIC: &[u8; 8] = b"NBVVOXEL";
@@ -36,10 +34,14 @@ pub(super) fn save(map: &VoxelMap, path: &Path) -> Result<()> {
             buf.extend_from_slice(&k.to_le_bytes());
         }
         buf.extend_from_slice(&cell.log_odds.to_le_bytes());
-        let stats = map.endpoints.get(cell.stats as usize).copied().unwrap_or(EndpointStats {
-            count: 0,
-            mean: [0.0; 3],
-        });
+        let stats = map
+            .endpoints
+            .get(cell.stats as usize)
+            .copied()
+            .unwrap_or(EndpointStats {
+                count: 0,
+                mean: [0.0; 3],
+            });
         buf.extend_from_slice(&stats.count.to_le_bytes());
         for m in stats.mean {
             buf.extend_from_slice(&m.to_le_bytes());
@@ -139,7 +141,7 @@ pub(super) fn load(path: &Path) -> Result<VoxelMap> {
             params.max_voxels
         )));
     }
-    let mut cells: FxHashMap<VoxelKey, Cell> = FxHashMap::default();
+    let mut cells: KeyMap<Cell> = KeyMap::default();
     cells.reserve(n as usize);
     let mut previous: Option<VoxelKey> = None;
     for i in 0..n {
@@ -152,7 +154,10 @@ pub(super) fn load(path: &Path) -> Result<VoxelMap> {
         let log_odds = f32::from_le_bytes(r.take::<4>("a log-odds")?);
         let count = r.u64("a hit count")?;
         let mean = [r.f64("a mean")?, r.f64("a mean")?, r.f64("a mean")?];
-        if key.iter().any(|k| k.unsigned_abs() > KEY_LIMIT.unsigned_abs()) {
+        if key
+            .iter()
+            .any(|k| k.unsigned_abs() > KEY_LIMIT.unsigned_abs())
+        {
             return Err(r.err(format!(
                 "record {i} (offset {at}): key {key:?} is outside ±2^30"
             )));

@@ -146,3 +146,148 @@ mod tests {
         }
     }
 }
+
+/// The traversal the map uses: [`slab_walk`], minus the end voxel unless `include_end`.
+pub(crate) fn walk(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    include_end: bool,
+    mut visit: impl FnMut(VoxelKey),
+) {
+    if include_end {
+        slab_walk(start, end, key_start, key_end, voxel_size, visit);
+    } else {
+        // The end voxel is visited exactly once, last.
+        slab_walk(start, end, key_start, key_end, voxel_size, |k| {
+            if k != key_end {
+                visit(k);
+            }
+        });
+    }
+}
+
+/// Calls `mark` (in order along the segment) for every voxel the segment passes through from
+/// `key_start` to `key_end`, both included, walking slab by slab along the dominant axis.
+///
+/// This is Amanatides–Woo reorganised: within one slab of the dominant axis the two other keys
+/// change by at most one each, so the keys at the slab's exit come from two floor operations and
+/// only the order of the (at most two) crossings inside the slab needs a comparison, instead of
+/// one unpredictable three-way branch per voxel. It visits the same voxels in the same order as
+/// [`traverse`] (a unit test checks this on random segments) except where the segment passes
+/// exactly through a voxel edge or corner, where either order is a valid traversal. The keys on
+/// the two other axes are clamped to stay monotone between the start and end keys, so the
+/// visited voxels always form a face-connected chain from `key_start` to `key_end`, each once.
+pub(crate) fn slab_walk(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    mut mark: impl FnMut(VoxelKey),
+) {
+    let d = [end[0] - start[0], end[1] - start[1], end[2] - start[2]];
+    let ad = d.map(f64::abs);
+    let a = if ad[0] >= ad[1] {
+        if ad[0] >= ad[2] {
+            0
+        } else {
+            2
+        }
+    } else if ad[1] >= ad[2] {
+        1
+    } else {
+        2
+    };
+    let (b, c) = match a {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let n_slabs = (i64::from(key_end[a]) - i64::from(key_start[a])).unsigned_abs();
+    if n_slabs > 0 && (d[a] == 0.0 || (d[a] > 0.0) != (key_end[a] > key_start[a])) {
+        // Keys and coordinates disagree (rounding at a boundary): take the exact DDA.
+        traverse(start, end, key_start, key_end, voxel_size, true, mark);
+        return;
+    }
+    let step_a: i32 = if key_end[a] >= key_start[a] { 1 } else { -1 };
+    let step_b: i32 = if key_end[b] >= key_start[b] { 1 } else { -1 };
+    let step_c: i32 = if key_end[c] >= key_start[c] { 1 } else { -1 };
+    let (lo_b, hi_b) = (key_start[b].min(key_end[b]), key_start[b].max(key_end[b]));
+    let (lo_c, hi_c) = (key_start[c].min(key_end[c]), key_start[c].max(key_end[c]));
+    let inv_da = if d[a] == 0.0 { 0.0 } else { 1.0 / d[a] };
+    let mut key = key_start;
+    for i in 0..=n_slabs {
+        let (kb_out, kc_out) = if i == n_slabs {
+            (key_end[b], key_end[c])
+        } else {
+            let boundary = f64::from(key[a] + i32::from(step_a > 0)) * voxel_size;
+            let s = (boundary - start[a]) * inv_da;
+            let kb = ((start[b] + s * d[b]) / voxel_size).floor();
+            let kc = ((start[c] + s * d[c]) / voxel_size).floor();
+            // Clamp to the monotone range from the current key to the end key.
+            let kb = if step_b > 0 {
+                kb.clamp(f64::from(key[b]), f64::from(hi_b))
+            } else {
+                kb.clamp(f64::from(lo_b), f64::from(key[b]))
+            };
+            let kc = if step_c > 0 {
+                kc.clamp(f64::from(key[c]), f64::from(hi_c))
+            } else {
+                kc.clamp(f64::from(lo_c), f64::from(key[c]))
+            };
+            (kb as i32, kc as i32)
+        };
+        mark(key);
+        // Walk inside the slab to (kb_out, kc_out), crossing whichever boundary comes first.
+        while key[b] != kb_out || key[c] != kc_out {
+            let step_on_b = if key[b] == kb_out {
+                false
+            } else if key[c] == kc_out {
+                true
+            } else {
+                let sb = (f64::from(key[b] + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
+                let sc = (f64::from(key[c] + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
+                sb < sc
+            };
+            if step_on_b {
+                key[b] += step_b;
+            } else {
+                key[c] += step_c;
+            }
+            mark(key);
+        }
+        if i < n_slabs {
+            key[a] += step_a;
+        }
+    }
+}
+
+#[cfg(test)]
+mod slab_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn key(p: [f64; 3], vs: f64) -> VoxelKey {
+        p.map(|c| (c / vs).floor() as i32)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn slab_marking_visits_the_same_voxels_as_the_dda(
+            a in prop::array::uniform3(-2.0_f64..2.0),
+            b in prop::array::uniform3(-2.0_f64..2.0),
+            vs in 0.003_f64..0.2,
+        ) {
+            let (ka, kb) = (key(a, vs), key(b, vs));
+            let mut dda = Vec::new();
+            traverse(a, b, ka, kb, vs, true, |k| dda.push(k));
+            let mut slabs = Vec::new();
+            slab_walk(a, b, ka, kb, vs, |k| slabs.push(k));
+            prop_assert_eq!(slabs, dda);
+        }
+    }
+}
