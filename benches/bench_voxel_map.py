@@ -108,8 +108,9 @@ def main() -> None:
         ours_occ = {tuple(k) for k in vm.occupied_keys().tolist()}
         ours_free = {tuple(k) for k in vm.free_keys().tolist()}
         print(
-            f"{res * 1000:.0f} mm: VoxelMap {t_ours * 1000:8.1f} ms | OctoMap {t_theirs * 1000:8.1f} ms"
-            f" | ratio {t_theirs / t_ours:5.1f}x | voxels {vm.n_voxels} | IoU occupied "
+            f"{res * 1000:.0f} mm: VoxelMap {t_ours * 1000:8.1f} ms | "
+            f"OctoMap {t_theirs * 1000:8.1f} ms | speed-up (OctoMap / VoxelMap) "
+            f"{t_theirs / t_ours:5.1f}x | voxels {vm.n_voxels} | IoU occupied "
             f"{iou(ours_occ, occ):.4f} free {iou(ours_free, free):.4f}"
         )
 

@@ -117,7 +117,8 @@ def test_occupied_and_free_sets_and_query_states_agree_with_octomap(
     occ, free = octomap_key_sets(tree, res)
     iou_occ = iou(pack(ours.occupied_keys()), occ)
     iou_free = iou(pack(ours.free_keys()), free)
-    assert len(occ) > 1000 and len(free) > 10_000
+    assert len(occ) > 1000
+    assert len(free) > 10_000
     assert iou_occ >= 0.99, f"occupied IoU {iou_occ:.4f}"
     assert iou_free >= 0.99, f"free IoU {iou_free:.4f}"
 
@@ -139,7 +140,9 @@ def test_occupied_and_free_sets_and_query_states_agree_with_octomap(
         except octomap.NullPointerException:
             theirs[i] = VoxelMap.UNKNOWN
     agreement = float((mine == theirs).mean())
-    print(f"res {res} max_range {max_range_m}: IoU occupied {iou_occ:.4f} free {iou_free:.4f}, "
-          f"query agreement {agreement:.4f}")
+    print(
+        f"res {res} max_range {max_range_m}: IoU occupied {iou_occ:.4f} free {iou_free:.4f}, "
+        f"query agreement {agreement:.4f}"
+    )
     assert agreement >= 0.99, f"query agreement {agreement:.4f}"
     assert {0, 1, 2} <= set(theirs.tolist())

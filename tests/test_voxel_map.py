@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,8 @@ def test_outputs_are_sorted_by_key_and_aligned() -> None:
     assert (order == np.arange(len(keys))).all()
     np.testing.assert_allclose(m.occupied_centers(), (keys + 0.5) * 0.05)
     means, counts = m.occupied_point_means(), m.occupied_hit_counts()
-    assert means.shape == (len(keys), 3) and counts.shape == (len(keys),)
+    assert means.shape == (len(keys), 3)
+    assert counts.shape == (len(keys),)
     assert counts.sum() == 500
     # Each point mean lies inside its voxel and equals the mean of the points that fell in it.
     assert (np.floor(means / 0.05).astype(np.int64) == keys).all()
@@ -88,8 +90,9 @@ def test_empty_input_changes_nothing() -> None:
     m = VoxelMap(0.1)
     m.insert_scan([[0.35, 0.05, 0.05]], ORIGIN)
     before = m.free_keys().tolist(), m.occupied_keys().tolist()
-    for empty in ([], np.empty((0, 3))):
-        stats = m.insert_scan(empty, ORIGIN, max_range_m=1.0)
+    empties: list[object] = [[], np.empty((0, 3))]
+    for empty in empties:
+        stats = m.insert_scan(empty, ORIGIN, max_range_m=1.0)  # type: ignore[arg-type]
         assert stats.n_points == 0
     assert (m.free_keys().tolist(), m.occupied_keys().tolist()) == before
     assert m.query(np.empty((0, 3))).shape == (0,)
@@ -111,7 +114,8 @@ def test_save_load_round_trip_and_corrupt_file(tmp_path: Path) -> None:
     path = tmp_path / "scan.nbvvox"
     m.save(path)
     back = VoxelMap.load(str(path))
-    assert back.prob_hit == 0.8 and back.max_voxels == 1_000_000
+    assert back.prob_hit == 0.8
+    assert back.max_voxels == 1_000_000
     assert (back.occupied_keys() == m.occupied_keys()).all()
     assert (back.free_keys() == m.free_keys()).all()
     assert (back.occupied_point_means() == m.occupied_point_means()).all()
@@ -139,7 +143,8 @@ def test_clear_memory_and_repr() -> None:
     empty_bytes = m.memory_bytes
     m.insert_scan(np.random.default_rng(0).uniform(-1, 1, (200, 3)), (0.0, 0.0, 0.0))
     assert m.memory_bytes > empty_bytes
-    assert "VoxelMap(voxel_size_m=0.05" in repr(m) and f"n_voxels={m.n_voxels}" in repr(m)
+    assert "VoxelMap(voxel_size_m=0.05" in repr(m)
+    assert f"n_voxels={m.n_voxels}" in repr(m)
     assert repr(m.insert_scan([], (0.0, 0.0, 0.0))).startswith("ScanStats(n_points=0")
     m.clear()
     assert (m.n_voxels, len(m)) == (0, 0)
@@ -274,10 +279,8 @@ def test_hostile_arrays_raise_only_value_or_type_errors(
         lambda: m.query(points),  # type: ignore[arg-type]
         lambda: m.count_unknown_along_rays(origin, points),  # type: ignore[arg-type]
     ):
-        try:
+        with contextlib.suppress(ValueError, TypeError):
             call()
-        except (ValueError, TypeError):
-            pass
 
 
 @given(

@@ -3,6 +3,8 @@
 //!
 //! `NBV_BENCH_WIDTH` / `NBV_BENCH_HEIGHT` set the image size (default 640x480 = 307,200 rays).
 
+#![allow(clippy::expect_used, missing_docs)] // a bench binary: criterion_main! makes `main`
+
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nbv_core::voxel_map::VoxelMap;
 

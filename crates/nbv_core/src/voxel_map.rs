@@ -59,6 +59,9 @@
 //! invalid parameter, truncated records, unsorted or out-of-range keys, log-odds outside the
 //! clamping range, non-finite means, trailing bytes).
 
+// "OctoMap" and the parameter names in these docs are names, not code.
+#![allow(clippy::doc_markdown)]
+
 mod io;
 mod ray;
 
@@ -649,6 +652,14 @@ impl VoxelMap {
         let misses = self.miss_keys(&rays, origin, key_origin, &kbox)?;
         let misses = subtract_sorted(misses, &hits);
 
+        self.apply(&misses, &hits)?;
+        stats.n_hit_voxels = hits.len() as u64;
+        stats.n_miss_voxels = misses.len() as u64;
+        Ok(stats)
+    }
+
+    /// Checks the voxel limit, then applies the scan's miss and hit updates in key order.
+    fn apply(&mut self, misses: &[VoxelKey], hits: &[HitGroup]) -> Result<()> {
         // 4. Check the limit before changing anything.
         let new_voxels = misses
             .par_iter()
@@ -677,14 +688,14 @@ impl VoxelMap {
         self.cells.reserve(new_voxels);
         let (miss_log, hit_log) = (self.miss_log, self.hit_log);
         let (lo, hi) = (self.clamp_min_log, self.clamp_max_log);
-        for key in &misses {
+        for key in misses {
             let cell = self.cells.entry(*key).or_insert(Cell {
                 log_odds: 0.0,
                 stats: NO_STATS,
             });
             cell.log_odds = (cell.log_odds + miss_log).clamp(lo, hi);
         }
-        for hit in &hits {
+        for hit in hits {
             let cell = self.cells.entry(hit.key).or_insert(Cell {
                 log_odds: 0.0,
                 stats: NO_STATS,
@@ -705,9 +716,7 @@ impl VoxelMap {
                 s.count = count;
             }
         }
-        stats.n_hit_voxels = hits.len() as u64;
-        stats.n_miss_voxels = misses.len() as u64;
-        Ok(stats)
+        Ok(())
     }
 
     fn prepare_ray(&self, origin: [f64; 3], p: [f64; 3], max_range_m: Option<f64>) -> Prepared {
@@ -717,8 +726,7 @@ impl VoxelMap {
         let d = [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]];
         let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let (end, hit) = match max_range_m {
-            // `!(length <= r)` also catches an overflowing (infinite) length.
-            Some(r) if !(length <= r) => {
+            Some(r) if length.is_nan() || length > r => {
                 let s = r / length;
                 let s = if s.is_finite() { s } else { 0.0 };
                 (
@@ -913,8 +921,8 @@ fn group_hits(sorted_rows: &[(VoxelKey, usize)], points: &[[f64; 3]]) -> Vec<Hit
         match out.last_mut() {
             Some(g) if g.key == key => {
                 g.count += 1;
-                for i in 0..3 {
-                    g.sum[i] += p[i];
+                for (s, c) in g.sum.iter_mut().zip(p) {
+                    *s += c;
                 }
             }
             _ => out.push(HitGroup {
@@ -962,6 +970,7 @@ impl Iterator for BitIter {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used, clippy::float_cmp)]
     use super::*;
 
     fn map(vs: f64) -> VoxelMap {
@@ -1028,8 +1037,8 @@ mod tests {
         m.insert_scan(&[[0.58, 0.09, 0.01]], o, None).unwrap();
         let v = m.occupied()[0];
         let want = [(0.51 + 0.53 + 0.58) / 3.0, 0.05, 0.03];
-        for i in 0..3 {
-            assert!((v.point_mean[i] - want[i]).abs() < 1e-12);
+        for (got, want) in v.point_mean.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12);
         }
         assert_eq!(v.hit_count, 3);
     }

@@ -1,6 +1,8 @@
 //! Property tests of the voxel map: key/centre round trip, traversal shape, thread-count
 //! independence, hostile inputs, clamping, once-per-scan updates, max range, save/load, limits.
 
+#![allow(clippy::unwrap_used, clippy::float_cmp)]
+
 use nbv_core::voxel_map::{VoxelMap, VoxelMapParams, VoxelState};
 use nbv_core::NbvError;
 use proptest::prelude::*;
@@ -111,13 +113,12 @@ proptest! {
         let Ok(mut map) = VoxelMap::with_params(params) else { return Ok(()) };
         map.insert_scan(&[[0.3, 0.2, 0.1]], [0.0; 3], None).ok();
         let before = snapshot(&map);
-        match map.insert_scan(&pts, origin, max_range) {
-            Ok(stats) => {
-                prop_assert_eq!(stats.n_points, pts.len() as u64);
-                let nonfinite = pts.iter().filter(|p| !p.iter().all(|c| c.is_finite())).count();
-                prop_assert_eq!(stats.n_skipped_nonfinite, nonfinite as u64);
-            }
-            Err(_) => prop_assert_eq!(snapshot(&map), before),
+        if let Ok(stats) = map.insert_scan(&pts, origin, max_range) {
+            prop_assert_eq!(stats.n_points, pts.len() as u64);
+            let nonfinite = pts.iter().filter(|p| !p.iter().all(|c| c.is_finite())).count();
+            prop_assert_eq!(stats.n_skipped_nonfinite, nonfinite as u64);
+        } else {
+            prop_assert_eq!(snapshot(&map), before);
         }
         let _ = map.query(&pts);
         let _ = map.count_unknown_along_rays(origin, &pts);

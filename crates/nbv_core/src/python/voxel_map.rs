@@ -13,6 +13,7 @@ use crate::voxel_map::{self as core, VoxelMapParams};
 
 /// What one `VoxelMap.insert_scan` did.
 #[pyclass(name = "ScanStats", module = "applenbv", frozen, eq, get_all)]
+#[allow(clippy::struct_field_names)] // the `n_` names are the Python API
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct PyScanStats {
     /// Rows in the input, skipped ones included.
@@ -54,7 +55,7 @@ impl From<core::ScanStats> for PyScanStats {
     }
 }
 
-/// Probabilistic occupancy map on a sparse voxel grid, updated like OctoMap.
+/// Probabilistic occupancy map on a sparse voxel grid, updated like `OctoMap`.
 #[pyclass(name = "VoxelMap", module = "applenbv")]
 pub(crate) struct PyVoxelMap {
     inner: core::VoxelMap,
@@ -94,11 +95,11 @@ fn keys_array<'py>(
     keys: &[core::VoxelKey],
 ) -> PyResult<Bound<'py, PyArray2<i64>>> {
     let flat: Vec<i64> = keys.iter().flat_map(|k| k.map(i64::from)).collect();
-    Ok(flat.into_pyarray(py).reshape([keys.len(), 3])?)
+    flat.into_pyarray(py).reshape([keys.len(), 3])
 }
 
 fn f64_rows_array(py: Python<'_>, rows: Vec<f64>, n: usize) -> PyResult<Bound<'_, PyArray2<f64>>> {
-    Ok(rows.into_pyarray(py).reshape([n, 3])?)
+    rows.into_pyarray(py).reshape([n, 3])
 }
 
 #[pymethods]
@@ -250,12 +251,14 @@ impl PyVoxelMap {
     }
 
     /// Saves the map to a binary file (format in the module docs).
+    #[allow(clippy::needless_pass_by_value)] // pyo3 extracts an owned PathBuf
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         detach(py, || self.inner.save(&path))
     }
 
     /// Loads a map written by `save`.
     #[staticmethod]
+    #[allow(clippy::needless_pass_by_value)] // pyo3 extracts an owned PathBuf
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let inner = detach(py, || core::VoxelMap::load(&path))?;
         Ok(Self { inner })

@@ -127,12 +127,11 @@ pub(super) fn load(path: &Path) -> Result<VoxelMap> {
         .map_err(|e| r.err(format!("invalid parameter in the header: {e}")))?;
     let n = r.u64("the record count")?;
     let body = bytes.len() - r.pos;
-    let expected = (n as u128) * (RECORD_BYTES as u128);
+    let expected = u128::from(n) * (RECORD_BYTES as u128);
     if expected != body as u128 {
         return Err(r.err(format!(
             "the header announces {n} records ({expected} bytes) but {body} bytes follow the \
-             header ({} bytes per record); the file is truncated or has trailing bytes",
-            RECORD_BYTES
+             header ({RECORD_BYTES} bytes per record); the file is truncated or has trailing bytes"
         )));
     }
     if n > params.max_voxels {

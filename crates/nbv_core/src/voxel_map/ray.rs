@@ -8,6 +8,9 @@
 //! distances. Ties (a segment through an edge or a corner) step the highest axis first, as
 //! OctoMap's `computeRayKeys` does.
 
+// "OctoMap" is a name, not code.
+#![allow(clippy::doc_markdown)]
+
 use super::VoxelKey;
 
 /// Number of voxels from `start` to `end` inclusive along any face-connected monotone path:
@@ -83,6 +86,7 @@ pub(crate) fn traverse(
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
 
     fn key(p: [f64; 3], vs: f64) -> VoxelKey {
