@@ -11,6 +11,8 @@
 //! - [`planner`]: next-best-view selection with apple identities and visited bins across calls.
 //! - [`views`]: look-at rotations, the view for a bin and the reachability clamps.
 //! - [`sphere_fit`]: RANSAC multi-sphere fitting (local 4-point samples, LM refinement).
+//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by parallel
+//!   3-D DDA ray casting with the `OctoMap` update rule; queries, unknown-voxel counts along rays, save/load.
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
@@ -19,6 +21,7 @@ pub mod bins;
 pub mod planner;
 pub mod sphere_fit;
 pub mod views;
+pub mod voxel_map;
 
 pub use error::{NbvError, Result};
 

@@ -11,6 +11,7 @@ pub(crate) mod errors;
 // -- binding submodules (one line each; keep sorted) --
 mod planning;
 mod sphere_fit;
+mod voxel_map;
 
 #[pymodule]
 #[pyo3(name = "_core")]
@@ -20,5 +21,6 @@ fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // -- register calls (one line each; keep sorted) --
     planning::register(m)?;
     sphere_fit::register(m)?;
+    voxel_map::register(m)?;
     Ok(())
 }

@@ -1,0 +1,297 @@
+//! Amanatides–Woo voxel traversal (3-D DDA) on the map's integer grid.
+//!
+//! The traversal walks from the voxel that contains the segment's start to the voxel that contains
+//! its end, stepping one face-adjacent voxel at a time along the axis whose next voxel boundary
+//! the segment crosses first. It takes exactly `|Δk_x| + |Δk_y| + |Δk_z|` steps (the Manhattan
+//! distance between the two keys) and never steps an axis past the end key, so it always ends in
+//! the end voxel, visits every voxel once and never loops, whatever rounding does to the boundary
+//! distances. Ties (a segment through an edge or a corner) step the highest axis first, as
+//! OctoMap's `computeRayKeys` does.
+
+// "OctoMap" is a name, not code.
+#![allow(clippy::doc_markdown)]
+
+use super::VoxelKey;
+
+/// Number of voxels from `start` to `end` inclusive along any face-connected monotone path:
+/// the Manhattan distance between the keys plus one.
+pub(crate) fn voxels_on_path(start: VoxelKey, end: VoxelKey) -> u64 {
+    (0..3)
+        .map(|i| (i64::from(end[i]) - i64::from(start[i])).unsigned_abs())
+        .sum::<u64>()
+        + 1
+}
+
+/// Calls `visit` for every voxel the segment from `start` (in voxel `key_start`) to `end` (in
+/// voxel `key_end`) passes through, in order, from `key_start` up to but excluding `key_end`; then,
+/// when `include_end`, for `key_end` too.
+///
+/// The keys must be `floor(coordinate / voxel_size)` of the two points and lie in the map's key
+/// range (the caller checks both); the coordinates only steer the choice of axis.
+pub(crate) fn traverse(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    include_end: bool,
+    mut visit: impl FnMut(VoxelKey),
+) {
+    let mut key = key_start;
+    let mut remaining = [0_u64; 3];
+    let mut step = [0_i32; 3];
+    let mut t_max = [f64::INFINITY; 3];
+    let mut t_delta = [f64::INFINITY; 3];
+    for i in 0..3 {
+        let diff = i64::from(key_end[i]) - i64::from(key_start[i]);
+        if diff == 0 {
+            continue;
+        }
+        remaining[i] = diff.unsigned_abs();
+        step[i] = if diff > 0 { 1 } else { -1 };
+        let d = end[i] - start[i];
+        if d != 0.0 && (d > 0.0) == (diff > 0) {
+            // The boundary the segment crosses to leave the current voxel along axis i.
+            let boundary = f64::from(key_start[i] + i32::from(diff > 0)) * voxel_size;
+            t_max[i] = ((boundary - start[i]) / d).max(0.0);
+            t_delta[i] = voxel_size / d.abs();
+        } else {
+            // Keys and coordinates disagree (rounding at a boundary): step this axis first.
+            t_max[i] = 0.0;
+            t_delta[i] = 0.0;
+        }
+    }
+    let total: u64 = remaining.iter().sum();
+    for _ in 0..total {
+        visit(key);
+        let mut axis = usize::MAX;
+        let mut best = f64::INFINITY;
+        for i in 0..3 {
+            if remaining[i] > 0 && (axis == usize::MAX || t_max[i] <= best) {
+                axis = i;
+                best = t_max[i];
+            }
+        }
+        if axis == usize::MAX {
+            break; // unreachable: `total` counts the remaining steps
+        }
+        key[axis] += step[axis];
+        remaining[axis] -= 1;
+        t_max[axis] += t_delta[axis];
+    }
+    if include_end {
+        visit(key);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn key(p: [f64; 3], vs: f64) -> VoxelKey {
+        [
+            (p[0] / vs).floor() as i32,
+            (p[1] / vs).floor() as i32,
+            (p[2] / vs).floor() as i32,
+        ]
+    }
+
+    fn collect(a: [f64; 3], b: [f64; 3], vs: f64, include_end: bool) -> Vec<VoxelKey> {
+        let mut out = Vec::new();
+        traverse(a, b, key(a, vs), key(b, vs), vs, include_end, |k| {
+            out.push(k);
+        });
+        out
+    }
+
+    #[test]
+    fn axis_aligned_ray_visits_each_voxel_between_the_ends() {
+        let v = collect([0.05, 0.05, 0.05], [0.45, 0.05, 0.05], 0.1, false);
+        assert_eq!(v, vec![[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]]);
+        let v = collect([0.05, 0.05, 0.05], [-0.25, 0.05, 0.05], 0.1, true);
+        assert_eq!(v, vec![[0, 0, 0], [-1, 0, 0], [-2, 0, 0], [-3, 0, 0]]);
+    }
+
+    #[test]
+    fn diagonal_ray_takes_manhattan_steps_and_ends_in_the_end_voxel() {
+        let a = [0.01, 0.02, 0.03];
+        let b = [0.93, -0.41, 0.57];
+        let v = collect(a, b, 0.1, true);
+        assert_eq!(v.len() as u64, voxels_on_path(key(a, 0.1), key(b, 0.1)));
+        assert_eq!(v.first(), Some(&key(a, 0.1)));
+        assert_eq!(v.last(), Some(&key(b, 0.1)));
+    }
+
+    #[test]
+    fn same_voxel_visits_nothing_unless_the_end_is_included() {
+        assert!(collect([0.01, 0.01, 0.01], [0.02, 0.02, 0.02], 0.1, false).is_empty());
+        assert_eq!(
+            collect([0.01, 0.01, 0.01], [0.02, 0.02, 0.02], 0.1, true),
+            vec![[0, 0, 0]]
+        );
+    }
+
+    #[test]
+    fn the_voxels_visited_are_the_ones_the_segment_passes_through() {
+        // A dense sampling of the segment must land only in visited voxels.
+        let a = [0.013, -0.27, 0.4];
+        let b = [-0.61, 0.33, 0.052];
+        let vs = 0.037;
+        let v = collect(a, b, vs, true);
+        for s in 0..=10_000 {
+            let t = f64::from(s) / 10_000.0;
+            let p = [
+                a[0] + t * (b[0] - a[0]),
+                a[1] + t * (b[1] - a[1]),
+                a[2] + t * (b[2] - a[2]),
+            ];
+            assert!(v.contains(&key(p, vs)), "sample {p:?} not in the traversal");
+        }
+    }
+}
+
+/// The traversal the map uses: [`slab_walk`], minus the end voxel unless `include_end`.
+pub(crate) fn walk(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    include_end: bool,
+    mut visit: impl FnMut(VoxelKey),
+) {
+    if include_end {
+        slab_walk(start, end, key_start, key_end, voxel_size, visit);
+    } else {
+        // The end voxel is visited exactly once, last.
+        slab_walk(start, end, key_start, key_end, voxel_size, |k| {
+            if k != key_end {
+                visit(k);
+            }
+        });
+    }
+}
+
+/// Calls `mark` (in order along the segment) for every voxel the segment passes through from
+/// `key_start` to `key_end`, both included, walking slab by slab along the dominant axis.
+///
+/// This is Amanatides–Woo reorganised: within one slab of the dominant axis the two other keys
+/// change by at most one each, so the keys at the slab's exit come from two floor operations and
+/// only the order of the (at most two) crossings inside the slab needs a comparison, instead of
+/// one unpredictable three-way branch per voxel. It visits the same voxels in the same order as
+/// [`traverse`] (a unit test checks this on random segments) except where the segment passes
+/// exactly through a voxel edge or corner, where either order is a valid traversal. The keys on
+/// the two other axes are clamped to stay monotone between the start and end keys, so the
+/// visited voxels always form a face-connected chain from `key_start` to `key_end`, each once.
+pub(crate) fn slab_walk(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    mut mark: impl FnMut(VoxelKey),
+) {
+    let d = [end[0] - start[0], end[1] - start[1], end[2] - start[2]];
+    let ad = d.map(f64::abs);
+    let a = if ad[0] >= ad[1] {
+        if ad[0] >= ad[2] {
+            0
+        } else {
+            2
+        }
+    } else if ad[1] >= ad[2] {
+        1
+    } else {
+        2
+    };
+    let (b, c) = match a {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let n_slabs = (i64::from(key_end[a]) - i64::from(key_start[a])).unsigned_abs();
+    if n_slabs > 0 && (d[a] == 0.0 || (d[a] > 0.0) != (key_end[a] > key_start[a])) {
+        // Keys and coordinates disagree (rounding at a boundary): take the exact DDA.
+        traverse(start, end, key_start, key_end, voxel_size, true, mark);
+        return;
+    }
+    let step_a: i32 = if key_end[a] >= key_start[a] { 1 } else { -1 };
+    let step_b: i32 = if key_end[b] >= key_start[b] { 1 } else { -1 };
+    let step_c: i32 = if key_end[c] >= key_start[c] { 1 } else { -1 };
+    let (lo_b, hi_b) = (key_start[b].min(key_end[b]), key_start[b].max(key_end[b]));
+    let (lo_c, hi_c) = (key_start[c].min(key_end[c]), key_start[c].max(key_end[c]));
+    let inv_da = if d[a] == 0.0 { 0.0 } else { 1.0 / d[a] };
+    let mut key = key_start;
+    for i in 0..=n_slabs {
+        let (kb_out, kc_out) = if i == n_slabs {
+            (key_end[b], key_end[c])
+        } else {
+            let boundary = f64::from(key[a] + i32::from(step_a > 0)) * voxel_size;
+            let s = (boundary - start[a]) * inv_da;
+            let kb = ((start[b] + s * d[b]) / voxel_size).floor();
+            let kc = ((start[c] + s * d[c]) / voxel_size).floor();
+            // Clamp to the monotone range from the current key to the end key.
+            let kb = if step_b > 0 {
+                kb.clamp(f64::from(key[b]), f64::from(hi_b))
+            } else {
+                kb.clamp(f64::from(lo_b), f64::from(key[b]))
+            };
+            let kc = if step_c > 0 {
+                kc.clamp(f64::from(key[c]), f64::from(hi_c))
+            } else {
+                kc.clamp(f64::from(lo_c), f64::from(key[c]))
+            };
+            (kb as i32, kc as i32)
+        };
+        mark(key);
+        // Walk inside the slab to (kb_out, kc_out), crossing whichever boundary comes first.
+        while key[b] != kb_out || key[c] != kc_out {
+            let step_on_b = if key[b] == kb_out {
+                false
+            } else if key[c] == kc_out {
+                true
+            } else {
+                let sb = (f64::from(key[b] + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
+                let sc = (f64::from(key[c] + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
+                sb < sc
+            };
+            if step_on_b {
+                key[b] += step_b;
+            } else {
+                key[c] += step_c;
+            }
+            mark(key);
+        }
+        if i < n_slabs {
+            key[a] += step_a;
+        }
+    }
+}
+
+#[cfg(test)]
+mod slab_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn key(p: [f64; 3], vs: f64) -> VoxelKey {
+        p.map(|c| (c / vs).floor() as i32)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn slab_marking_visits_the_same_voxels_as_the_dda(
+            a in prop::array::uniform3(-2.0_f64..2.0),
+            b in prop::array::uniform3(-2.0_f64..2.0),
+            vs in 0.003_f64..0.2,
+        ) {
+            let (ka, kb) = (key(a, vs), key(b, vs));
+            let mut dda = Vec::new();
+            traverse(a, b, ka, kb, vs, true, |k| dda.push(k));
+            let mut slabs = Vec::new();
+            slab_walk(a, b, ka, kb, vs, |k| slabs.push(k));
+            prop_assert_eq!(slabs, dda);
+        }
+    }
+}
