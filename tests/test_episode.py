@@ -1,0 +1,249 @@
+"""The episode loop: failed views, stopping rules, records; and real PyBullet episodes."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from applenbv.control import control_reference
+from applenbv.episode import Episode, EpisodeConfig, run_episode, with_camera_size
+from applenbv.metrics import evaluate_episode, fibonacci_directions
+from applenbv.planners import PlannerConfig, PlannerState, ViewRequest
+from applenbv.results import write_outputs
+from applenbv.world import MoveResult, generate_scene, seed_scene
+from applenbv.world.scene import Apple, Scene
+
+HOME_POSITION = np.array([0.30, 0.0, 0.75])
+HOME_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+APPLES = (
+    Apple(center=(0.80, -0.08, 0.62), radius=0.045),
+    Apple(center=(0.78, 0.10, 0.66), radius=0.04),
+)
+
+
+@dataclass
+class FakeFrame:
+    rgb: np.ndarray
+
+
+@dataclass
+class FakeScan:
+    points_in_world: np.ndarray
+    sensor_origin_in_world: np.ndarray
+    frame: FakeFrame
+
+
+@dataclass
+class FakeWorld:
+    """A test double of World: scans see the camera-facing half of each true sphere; the
+    requests whose (0-based) number is in ``fail`` are unreachable."""
+
+    apples: tuple[Apple, ...]
+    fail: set[int] = field(default_factory=set)
+    fail_all: bool = False
+    position: np.ndarray = field(default_factory=lambda: HOME_POSITION.copy())
+    rotation: np.ndarray = field(default_factory=lambda: HOME_ROTATION.copy())
+    n_requests: int = 0
+    closed: bool = False
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.position.copy(), self.rotation.copy()
+
+    def scan(self) -> FakeScan:
+        dirs = fibonacci_directions(6000)
+        parts = []
+        for a in self.apples:
+            c = np.asarray(a.center)
+            toward = (self.position - c) / np.linalg.norm(self.position - c)
+            parts.append(c + a.radius * dirs[dirs @ toward > 0.2])
+        return FakeScan(
+            np.vstack(parts), self.position.copy(), FakeFrame(np.zeros((4, 4, 3), np.uint8))
+        )
+
+    def move_camera_to(self, position: np.ndarray, world_from_camera: np.ndarray) -> MoveResult:
+        n = self.n_requests
+        self.n_requests += 1
+        if self.fail_all or n in self.fail:
+            return MoveResult(
+                False, "ik: unreachable (test)", 1.5, 0.0, float("nan"), float("nan"), 0.0
+            )
+        self.position = np.asarray(position, dtype=np.float64).copy()
+        self.rotation = np.asarray(world_from_camera, dtype=np.float64).copy()
+        return MoveResult(True, "ok", 2.0, 3.0, 0.0, 0.0, 0.1)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class ScriptedPlanner:
+    """A test double planner: returns the given positions in order (looking at +x), then None."""
+
+    name = "scripted"
+
+    def __init__(self, positions: list[tuple[float, float, float]], endless: bool = False) -> None:
+        self.positions = list(positions)
+        self.endless = endless
+        self.unreachable: list[ViewRequest] = []
+        self.states: list[PlannerState] = []
+
+    def next_view(self, state: PlannerState) -> ViewRequest | None:
+        self.states.append(state)
+        if not self.positions and not self.endless:
+            return None
+        p = np.array(self.positions.pop(0) if self.positions else (0.3, 0.0, 0.7))
+        target = p + np.array([0.5, 0.0, 0.0])
+        return ViewRequest(position=p, world_from_camera=HOME_ROTATION, target=target)
+
+    def mark_unreachable(self, view: ViewRequest) -> None:
+        self.unreachable.append(view)
+
+
+def _scene() -> Scene:
+    return Scene(name="two-apples", apples=APPLES)
+
+
+POSITIONS = [(0.3, 0.1, 0.7), (0.3, -0.1, 0.7), (0.3, 0.0, 0.6), (0.3, 0.0, 0.8), (0.3, 0.2, 0.6)]
+
+
+def test_failed_view_is_handed_back_and_the_episode_goes_on() -> None:
+    """The 2nd request fails: it is recorded unreached with its reason, given back to the planner
+    by mark_unreachable, and max_views counts only reached moves."""
+    world = FakeWorld(APPLES, fail={1})
+    planner = ScriptedPlanner(POSITIONS)
+    result = Episode(_scene(), planner, config=EpisodeConfig(max_views=3), world=world).run()
+    assert [v.kind for v in result.views] == ["start", "move", "move", "move", "move"]
+    assert [v.reached for v in result.views] == [True, True, False, True, True]
+    failed = result.views[2]
+    assert failed.reason == "ik: unreachable (test)"
+    assert failed.n_raw_points == 0
+    assert failed.times.ik_ms == 1.5
+    assert len(planner.unreachable) == 1
+    np.testing.assert_array_equal(planner.unreachable[0].position, POSITIONS[1])
+    assert result.n_moves == 3
+    assert result.stop_reason == "max_views"
+    assert len(result.images) == 4
+    assert not world.closed  # a world passed in is the caller's to close
+
+
+def test_planner_stop_ends_the_episode() -> None:
+    """With max_views None the episode ends when the planner returns None."""
+    planner = ScriptedPlanner(POSITIONS[:2])
+    result = Episode(_scene(), planner, world=FakeWorld(APPLES)).run()
+    assert result.stop_reason == "planner"
+    assert result.n_moves == 2
+    assert [s.n_moves for s in planner.states] == [0, 1, 2]
+
+
+def test_safety_cap_stops_an_endless_failing_planner() -> None:
+    """Every request fails: the episode stops at max_attempts without raising."""
+    planner = ScriptedPlanner([], endless=True)
+    config = EpisodeConfig(max_attempts=6)
+    result = Episode(_scene(), planner, config=config, world=FakeWorld(APPLES, fail_all=True)).run()
+    assert result.stop_reason == "safety cap"
+    assert len(result.views) == 7
+    assert result.n_moves == 0
+    assert len(planner.unreachable) == 6
+
+
+def test_records_carry_points_and_stage_times_and_the_fit_finds_the_apples() -> None:
+    """Each reached view records raw points, new voxels and timings; the final fit recovers both
+    apples to within 1 mm, with bin counts that add up to the inliers."""
+    seen = []
+    result = Episode(_scene(), ScriptedPlanner(POSITIONS[:3]), world=FakeWorld(APPLES)).run(
+        on_view=seen.append
+    )
+    assert seen == list(result.views)
+    start = result.views[0]
+    assert start.n_raw_points > 1000
+    assert start.n_points_added == start.n_occupied > 100
+    for v in result.views:
+        assert v.times.integration_ms > 0.0
+        assert v.times.fitting_ms > 0.0
+        assert v.times.render_ms > 0.0
+    assert all(v.times.selection_ms > 0.0 for v in result.views[1:])
+    assert len(result.apples) == 2
+    for apple in APPLES:
+        errors = [np.linalg.norm(e.center - apple.center) for e in result.apples]
+        assert min(errors) < 1e-3
+    for est in result.apples:
+        assert int(est.bin_counts.sum()) == est.n_points
+    assert len(result.points) == result.views[-1].n_occupied
+    m = evaluate_episode(result)
+    assert (m.recall, m.precision) == (1.0, 1.0)
+
+
+def _small(scene: Scene) -> Scene:
+    return with_camera_size(scene, 320, 240)
+
+
+@pytest.mark.slow
+def test_real_nbv_episode_on_a_small_scene_finds_every_apple(tmp_path: Path) -> None:
+    """A real PyBullet episode (3 generated apples, 320x240, nbv, 3 moves): every apple found,
+    none invented, centre error <= 2 mm, volume error <= 5 %; files written and valid."""
+    scene = _small(generate_scene(3, n_apples=3))
+    result = run_episode(scene, "nbv", max_views=3, seed=0)
+    assert result.n_moves == 3
+    m = evaluate_episode(result)
+    assert m.recall == 1.0
+    assert m.precision == 1.0
+    assert m.means["center_error_mm_mean"] is not None
+    assert m.means["center_error_mm_mean"] <= 2.0
+    assert m.means["volume_error_pct_abs_mean"] <= 5.0
+    paths = write_outputs(tmp_path, result, m)
+    doc = json.loads(paths["result"].read_text())
+    assert len(doc["views"]) == len(result.views)
+    assert len(doc["apples"]) == 3
+    assert doc["metrics"]["recall"] == 1.0
+    assert paths["points"].stat().st_size > 1000
+    assert paths["map"].exists()
+    assert len(list((tmp_path / "views").glob("view_*.png"))) == result.n_moves + 1
+
+
+@pytest.mark.slow
+def test_real_episode_is_deterministic_for_a_seed() -> None:
+    """Same scene, planner and seed: the same views, points and fitted apples, bit for bit."""
+    scene = _small(seed_scene())
+    a = run_episode(scene, "random-view", max_views=2, seed=4, keep_images=False)
+    b = run_episode(scene, "random-view", max_views=2, seed=4, keep_images=False)
+    assert [(v.apple, v.bin, v.reached) for v in a.views] == [
+        (v.apple, v.bin, v.reached) for v in b.views
+    ]
+    for va, vb in zip(a.views, b.views, strict=True):
+        np.testing.assert_array_equal(va.camera_position, vb.camera_position)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert [(tuple(x.center), x.radius) for x in a.apples] == [
+        (tuple(x.center), x.radius) for x in b.apples
+    ]
+
+
+@pytest.mark.slow
+def test_control_reference_is_cached_and_bounds_the_coverage(tmp_path: Path) -> None:
+    """The control (a reduced grid) is computed once and then read from the cache; an nbv run's
+    coverage against it is positive and not far above 1."""
+    scene = _small(generate_scene(5, n_apples=2))
+    config = PlannerConfig(
+        control_shell_radii_m=(0.3,),
+        control_azimuths_deg=(-40.0, 0.0, 40.0),
+        control_elevations_deg=(-20.0, 20.0),
+        control_plane_y_m=(-0.1, 0.1),
+        control_plane_z_m=(0.6,),
+    )
+    first, cached = control_reference(scene, planner_config=config, cache_dir=tmp_path)
+    assert not cached
+    again, cached = control_reference(scene, planner_config=config, cache_dir=tmp_path)
+    assert cached
+    assert again.n_points == first.n_points
+    for k1, k2 in zip(first.apple_keys, again.apple_keys, strict=True):
+        np.testing.assert_array_equal(k1, k2)
+    assert all(n > 50 for n in first.n_points)
+    result = run_episode(scene, "nbv", max_views=2, keep_images=False)
+    m = evaluate_episode(result, control=first)
+    for apple in m.apples:
+        assert apple.coverage_vs_control is not None
+        assert 0.2 < apple.coverage_vs_control < 1.3
+        assert apple.control_voxel_recall is not None
+        assert apple.control_voxel_recall <= 1.0
