@@ -47,6 +47,55 @@ def test_finds_every_apple_accurately_and_invents_none() -> None:
         assert 0.0 < best.rms_m < 0.0015
 
 
+SEED_CENTERS = np.array(
+    [
+        [0.0, 0.6, 0.5],
+        [0.11, 0.62, 0.52],
+        [-0.12, 0.58, 0.47],
+        [0.05, 0.63, 0.62],
+        [-0.06, 0.61, 0.38],
+    ]
+)
+
+
+def voxel_mean_map(seed: int, cap_half_angle_deg: float) -> npt.NDArray[np.float64]:
+    """Seed-like map: 5 apples (r = 4.87 cm) seen on a cap around the direction to a camera,
+    sigma = 1 mm, reduced to 1 cm voxel means (like VoxelMap.occupied_point_means), 10 %
+    outliers."""
+    rng = np.random.default_rng(seed)
+    camera = np.array([0.0, 0.1, 0.5])
+    parts = []
+    for c in SEED_CENTERS:
+        u = rng.normal(size=(20_000, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        toward = (camera - c) / np.linalg.norm(camera - c)
+        u = u[u @ toward > np.cos(np.radians(cap_half_angle_deg))]
+        parts.append(c + u * (0.0487 + 0.001 * rng.normal(size=(len(u), 1))))
+    dense = np.vstack(parts)
+    _, inverse, counts = np.unique(
+        np.floor(dense / 0.01).astype(np.int64), axis=0, return_inverse=True, return_counts=True
+    )
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse.ravel(), dense)
+    means = sums / counts[:, None]
+    outliers = rng.uniform([-0.25, 0.45, 0.3], [0.25, 0.75, 0.7], size=(len(means) // 10, 3))
+    return np.vstack([means, outliers])
+
+
+@pytest.mark.parametrize(("cap_half_angle_deg", "max_mean_error_mm"), [(90.0, 0.5), (60.0, 1.5)])
+def test_seed_like_voxel_map_halves_and_quarters(
+    cap_half_angle_deg: float, max_mean_error_mm: float
+) -> None:
+    """1 cm voxel means of 5 apples 1.3 cm apart seen on a half (90 deg cap) or a quarter (60 deg
+    cap) of their surface, 10 % outliers: all 5 found, none invented, small mean centre error."""
+    for seed in range(3):
+        spheres = fit_spheres(voxel_mean_map(seed, cap_half_angle_deg), seed=seed)
+        assert len(spheres) == 5
+        errors = [min(float(np.linalg.norm(s.center - c)) for s in spheres) for c in SEED_CENTERS]
+        assert max(errors) < 0.005
+        assert np.mean(errors) * 1e3 <= max_mean_error_mm
+
+
 def test_sphere_attributes_have_the_documented_types() -> None:
     """center is (3,) float64, inlier_indices sorted int64 into the input, repr is readable."""
     points = visible_cloud(2)
