@@ -96,12 +96,21 @@ fn usize_arg(obj: &Bound<'_, PyAny>, name: &'static str) -> PyResult<usize> {
         .map_err(|_| PyValueError::new_err(format!("{name} is too large, got {value}")))
 }
 
-/// Finds every sphere in a point cloud; see `applenbv._core.pyi` for the documentation.
+/// Find every sphere in a point cloud (number unknown, with outliers) by sequential RANSAC.
+///
+/// Defaults: radius_range_m=(0.025, 0.06) m, inlier_threshold_m=0.0025 m, min_inliers=30,
+/// max_spheres=None (no limit), seed=0; None for any keyword means its default. Rows with NaN or
+/// infinite coordinates are an error. Returns a list of Sphere with disjoint inlier sets; the same
+/// points and seed give identical results. See the stub (applenbv/_core.pyi) for details.
 #[pyfunction]
-#[pyo3(signature = (
-    points, *, radius_range_m = None, inlier_threshold_m = None, min_inliers = None,
-    max_spheres = None, seed = None
-))]
+#[pyo3(
+    signature = (
+        points, *, radius_range_m = None, inlier_threshold_m = None, min_inliers = None,
+        max_spheres = None, seed = None
+    ),
+    text_signature = "(points, *, radius_range_m=(0.025, 0.06), inlier_threshold_m=0.0025, \
+                      min_inliers=30, max_spheres=None, seed=0)"
+)]
 fn fit_spheres(
     py: Python<'_>,
     points: &Bound<'_, PyAny>,
@@ -148,7 +157,8 @@ fn fit_spheres(
         .collect())
 }
 
-/// Per-point labels (`-1` = outlier, `i` = index in `spheres`).
+/// Per-point labels of a fit: labels[i] is the index in `spheres` of the sphere with point i as
+/// an inlier, or -1 for outliers (the first sphere wins if several list it).
 #[pyfunction]
 #[pyo3(signature = (spheres, n_points))]
 fn sphere_labels<'py>(
