@@ -98,10 +98,10 @@ fn usize_arg(obj: &Bound<'_, PyAny>, name: &'static str) -> PyResult<usize> {
 
 /// Find every sphere in a point cloud (number unknown, with outliers) by sequential RANSAC.
 ///
-/// Defaults: radius_range_m=(0.025, 0.06) m, inlier_threshold_m=0.0025 m, min_inliers=30,
-/// max_spheres=None (no limit), seed=0; None for any keyword means its default. Rows with NaN or
-/// infinite coordinates are an error. Returns a list of Sphere with disjoint inlier sets; the same
-/// points and seed give identical results. See the stub (applenbv/_core.pyi) for details.
+/// Defaults: `radius_range_m=(0.025, 0.06)` m, `inlier_threshold_m=0.0025` m, `min_inliers=30`,
+/// `max_spheres=None` (no limit), `seed=0`; `None` for any keyword means its default. Rows with
+/// NaN or infinite coordinates are an error. Returns a list of `Sphere` with disjoint inlier sets;
+/// the same points and seed give identical results. See the stub (`applenbv/_core.pyi`).
 #[pyfunction]
 #[pyo3(
     signature = (
@@ -157,8 +157,8 @@ fn fit_spheres(
         .collect())
 }
 
-/// Per-point labels of a fit: labels[i] is the index in `spheres` of the sphere with point i as
-/// an inlier, or -1 for outliers (the first sphere wins if several list it).
+/// Per-point labels of a fit: `labels[i]` is the index in `spheres` of the sphere with point `i`
+/// as an inlier, or -1 for outliers (the first sphere wins if several list it).
 #[pyfunction]
 #[pyo3(signature = (spheres, n_points))]
 fn sphere_labels<'py>(
