@@ -40,6 +40,8 @@ test-python: ## pytest (strict: warnings are errors)
 
 bench: ## criterion benches and the Python side-by-side benches
 	$(CARGO) bench -p nbv_core
+	$(PY) benches/bench_voxel_map.py
+	$(PY) benches/bench_sphere_fit.py
 	$(PY) benches/bench_selection.py
 
 clean: ## remove build artefacts
