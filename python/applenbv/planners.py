@@ -599,7 +599,7 @@ class _Surface:
         z = in_camera[:, 2]
         tan_x = math.tan(context.hfov_rad / 2.0)
         tan_y = tan_x * context.image_aspect
-        length = np.linalg.norm(ray, axis=1)
+        length = np.sqrt(np.einsum("ij,ij->i", ray, ray))
         ok = (
             (np.einsum("ij,ij->i", ray, self.normals) < 0.0)
             & (z > 0.0)
