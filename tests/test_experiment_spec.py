@@ -185,3 +185,25 @@ def test_progress_line_has_counts_and_eta() -> None:
     assert lines[1].endswith("b FAILED")
     assert format_duration(3725) == "1h02m"
     assert format_duration(187) == "3m07s"
+
+
+def test_batches_keep_cells_whole_and_in_order() -> None:
+    """Runs are batched by (scene, density) cell: every planner of a cell is in one batch,
+    each batch has at most the asked number of cells, and the order is kept."""
+    from applenbv.experiment.runner import _batches
+
+    spec = ExperimentSpec(
+        scenes=tuple(f"generated:{i}" for i in range(5)),
+        planners=("nbv", "random"),
+        views=(1,),
+        leaf_densities=(0.0, 0.3),
+    )
+    runs = spec.runs()
+    batches = _batches(runs, 4)
+    assert [len(b) for b in batches] == [8, 8, 4]
+    assert [r for b in batches for r in b] == runs
+    for batch in batches:
+        assert len({(r.scene, r.leaf_density) for r in batch}) <= 4
+    cells = [{(r.scene, r.leaf_density) for r in b} for b in batches]
+    assert not (cells[0] & cells[1])
+    assert not (cells[1] & cells[2])

@@ -41,6 +41,11 @@ class Executor(Protocol):
 
     name: str
 
+    @property
+    def parallelism(self) -> int:
+        """How many tasks run at once."""
+        ...
+
     def map_unordered(
         self, fn: Callable[[T], R], tasks: Sequence[T]
     ) -> Iterator[tuple[T, R | BaseException]]:
@@ -56,6 +61,11 @@ class SerialExecutor:
     """Runs every task in this process, in order (``--workers 1``; easiest to debug)."""
 
     name = "serial"
+
+    @property
+    def parallelism(self) -> int:
+        """One task at a time."""
+        return 1
 
     def map_unordered(
         self, fn: Callable[[T], R], tasks: Sequence[T]
@@ -91,6 +101,11 @@ class ProcessExecutor:
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         self.workers = int(workers)
         self._pool: ProcessPoolExecutor | None = None
+
+    @property
+    def parallelism(self) -> int:
+        """The number of worker processes."""
+        return self.workers
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -175,6 +190,11 @@ class RayExecutor:
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
             self._started = True
         self._remote: dict[Callable[..., Any], Any] = {}
+
+    @property
+    def parallelism(self) -> int:
+        """CPUs of the Ray cluster."""
+        return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
 
     def map_unordered(
         self, fn: Callable[[T], R], tasks: Sequence[T]

@@ -24,6 +24,12 @@ Files written into the output directory
     ``experiment.json`` the grid, the settings, the command and the versions;
     ``thumbnails/``  the start-pose RGB image of each scene (downscaled PNG).
 
+Order
+    The runs are cell-major (every planner of a cell together) and processed in batches of a
+    few cells (twice the executor's parallelism, at least 4): the controls of a batch first (one
+    task per scene and density, in parallel), then its runs. So complete pairs arrive early in a
+    long sweep, and an interrupted sweep has whole cells.
+
 Resumability
     A rerun into the same directory keeps every trial whose row has ``status=ok`` and runs only the
     runs with a trial still missing (a failed trial is retried). Rows are appended as soon as a run
@@ -912,23 +918,24 @@ def run_sweep(
     pool = executor if executor is not None else make_executor(workers, ray_address)
     n_failed = 0
     try:
-        if spec.use_control and pending:
-            _controls(spec, pending, pool, files, progress_stream)
         progress = Progress(len(pending), progress_stream, unit="runs")
         if len(pending) < len(runs):
             print(
                 f"resuming: {len(runs) - len(pending)} of {len(runs)} runs already finished",
                 file=progress_stream,
             )
-        for run, outcome in pool.map_unordered(execute_run, pending):
-            if isinstance(outcome, BaseException):
-                outcome = RunOutcome(run=run, error=f"worker failed: {_error_text(outcome)}")
-            files.store(outcome)
-            _save_thumbnail(out, run, outcome.start_image)
-            n_failed += int(outcome.error is not None)
-            progress.step(run.label, failed=outcome.error is not None)
-            if on_outcome is not None:
-                on_outcome(outcome)
+        for batch in _batches(pending, max(4, 2 * int(getattr(pool, "parallelism", 1)))):
+            if spec.use_control:
+                _controls(spec, batch, pool, files, progress_stream)
+            for run, outcome in pool.map_unordered(execute_run, batch):
+                if isinstance(outcome, BaseException):
+                    outcome = RunOutcome(run=run, error=f"worker failed: {_error_text(outcome)}")
+                files.store(outcome)
+                _save_thumbnail(out, run, outcome.start_image)
+                n_failed += int(outcome.error is not None)
+                progress.step(run.label, failed=outcome.error is not None)
+                if on_outcome is not None:
+                    on_outcome(outcome)
         progress.close()
     finally:
         if own_executor:
@@ -941,6 +948,24 @@ def run_sweep(
         n_failed=n_failed,
         seconds=time.perf_counter() - started,
     )
+
+
+def _batches(runs: Sequence[RunSpec], cells_per_batch: int) -> list[list[RunSpec]]:
+    """Consecutive groups of runs covering ``cells_per_batch`` (scene, density) pairs each.
+
+    A sweep computes the control references of one batch, then runs the batch, so that rows
+    (whole pairs: every planner of a cell) arrive from the first minutes of a long sweep instead
+    of after every control of the grid.
+    """
+    batches: list[list[RunSpec]] = []
+    seen: set[tuple[str, float]] = set()
+    for run in runs:
+        cell = (run.scene, run.leaf_density)
+        if cell not in seen and len(seen) % cells_per_batch == 0:
+            batches.append([])
+        seen.add(cell)
+        batches[-1].append(run)
+    return batches
 
 
 def _controls(
