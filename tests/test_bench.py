@@ -109,6 +109,9 @@ def test_quick_ratios_are_positive_finite(quick_run: tuple[dict[str, Any], Path,
         assert math.isfinite(s)
         assert s > 0.0
         assert r * s == pytest.approx(1.0)
+    for c in _numbers(result, "cpu_speedup"):
+        assert math.isfinite(c)
+        assert c > 0.0
     for t in _numbers(result, "median_ms"):
         assert math.isfinite(t)
         assert t >= 0.0

@@ -19,7 +19,7 @@ from applenbv.bench.config import BenchConfig
 from applenbv.bench.peers import core_feature, import_peer
 from applenbv.bench.report import Printer, Section, Target
 from applenbv.bench.scans import PointScan
-from applenbv.bench.timing import speedup, time_call
+from applenbv.bench.timing import cpu_speedup, speedup, time_call
 
 IntArray = npt.NDArray[np.int64]
 
@@ -141,6 +141,7 @@ def run_integration(
             ("spread", "peer_spread"),
             ("ours/peer", "time_ratio"),
             ("speed-up x", "speedup"),
+            ("CPU speed-up x", "cpu_speedup"),
             ("occ IoU %", "iou_occupied_pct"),
             ("free IoU %", "iou_free_pct"),
         ],
@@ -192,6 +193,7 @@ def run_integration(
                         "peer_spread": peer.spread,
                         "time_ratio": ours.median_ms / peer.median_ms,
                         "speedup": ratio,
+                        "cpu_speedup": cpu_speedup(peer, ours),
                         "iou_occupied_pct": 100.0 * iou_occ,
                         "iou_free_pct": 100.0 * iou_free,
                         "n_occupied": int(vm.n_occupied),

@@ -30,6 +30,9 @@ class Timing:
         Timed runs.
     warmup : int
         Untimed runs before them.
+    cpu_median_ms : float
+        Median process CPU time per run, all threads (ms; :func:`time.process_time`), less
+        sensitive than wall time to other load on a shared machine; NaN when not measured.
     """
 
     median_ms: float
@@ -39,9 +42,16 @@ class Timing:
     max_ms: float
     repeats: int
     warmup: int
+    cpu_median_ms: float = math.nan
 
     @classmethod
-    def from_samples(cls, samples_ms: Sequence[float], *, warmup: int = 0) -> Timing:
+    def from_samples(
+        cls,
+        samples_ms: Sequence[float],
+        *,
+        warmup: int = 0,
+        cpu_samples_ms: Sequence[float] | None = None,
+    ) -> Timing:
         """Summarise raw samples (ms).
 
         Parameters
@@ -50,6 +60,8 @@ class Timing:
             At least one finite, non-negative time (ms).
         warmup : int
             Untimed runs that preceded them (recorded only).
+        cpu_samples_ms : sequence of float, optional
+            Process CPU time of the same runs (ms).
 
         Returns
         -------
@@ -73,6 +85,7 @@ class Timing:
             max_ms=max(values),
             repeats=len(values),
             warmup=warmup,
+            cpu_median_ms=statistics.median(cpu_samples_ms) if cpu_samples_ms else math.nan,
         )
 
     @property
@@ -92,6 +105,7 @@ class Timing:
             "max_ms": self.max_ms,
             "repeats": self.repeats,
             "warmup": self.warmup,
+            "cpu_median_ms": self.cpu_median_ms,
         }
 
 
@@ -118,12 +132,13 @@ def time_call(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> Tim
         raise ValueError(f"warmup must be an int >= 0, got {warmup!r}")
     for _ in range(warmup):
         fn()
-    samples = []
+    samples, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        cpu_start, start = time.process_time(), time.perf_counter()
         fn()
         samples.append(1000.0 * (time.perf_counter() - start))
-    return Timing.from_samples(samples, warmup=warmup)
+        cpu.append(1000.0 * (time.process_time() - cpu_start))
+    return Timing.from_samples(samples, warmup=warmup, cpu_samples_ms=cpu)
 
 
 def speedup(peer: Timing, ours: Timing) -> float:
@@ -131,6 +146,15 @@ def speedup(peer: Timing, ours: Timing) -> float:
     if ours.median_ms <= 0.0:
         return math.inf
     return peer.median_ms / ours.median_ms
+
+
+def cpu_speedup(peer: Timing, ours: Timing) -> float:
+    """Peer median CPU time over ours (NaN when either was not measured, inf if ours is 0)."""
+    if math.isnan(peer.cpu_median_ms) or math.isnan(ours.cpu_median_ms):
+        return math.nan
+    if ours.cpu_median_ms <= 0.0:
+        return math.inf
+    return peer.cpu_median_ms / ours.cpu_median_ms
 
 
 def fmt_ms(value_ms: float) -> str:
