@@ -92,7 +92,7 @@ class BenchConfig:
             peer_repeats=2,
             seed_views=3,
             seed_image=(320, 240),
-            dense_image=(320, 240),
+            dense_image=(200, 150),
             scaling_points=(10_000, 30_000, 100_000),
             scaling_apples=(1, 5, 20),
             episodes=1,

@@ -87,10 +87,11 @@ def write_plots(result: dict[str, Any], directory: Path) -> list[Path]:
                 what = row.get("workload") or row.get("cloud") or row.get("map")
                 peer = row.get("pipeline", "OctoMap")
                 extra = f" {row['voxel_mm']:g} mm" if "voxel_mm" in row else ""
+                peer = str(peer).replace(" + numpy selection", "")
                 labels.append(f"{key}: {what}{extra} vs {peer}")
                 values.append(float(row["speedup"]))
     if labels:
-        fig, ax = plt.subplots(figsize=(9, 0.4 * len(labels) + 1.2))
+        fig, ax = plt.subplots(figsize=(12, 0.4 * len(labels) + 1.4))
         bars = ax.barh(labels[::-1], values[::-1], color="tab:green")
         ax.bar_label(bars, labels=[f"{v:.1f}x" for v in values[::-1]], fontsize=7, padding=2)
         ax.set_xscale("log")
