@@ -72,7 +72,7 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any],
         )
     finally:
         mp.undo()
-    assert code == 0
+    assert code == 0, "\n".join(lines)
     return json.loads(json_path.read_text()), plot_dir, "\n".join(lines)
 
 
