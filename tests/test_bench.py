@@ -58,7 +58,7 @@ def _numbers(result: dict[str, Any], key: str) -> list[float]:
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path, str]:
-    """One tiny `applenbv bench --quick --json --plot` run through the CLI entry point."""
+    """One tiny `applenbv bench --quick --json --plot --markdown` run through the CLI."""
     directory = tmp_path_factory.mktemp("bench")
     json_path = directory / "out" / "result.json"
     plot_dir = directory / "plots"
@@ -68,7 +68,16 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any],
     mp.setattr("builtins.print", lambda *a, **k: lines.append(" ".join(str(x) for x in a)))
     try:
         code = bench_cli.main(
-            ["bench", "--quick", "--json", str(json_path), "--plot", str(plot_dir)]
+            [
+                "bench",
+                "--quick",
+                "--json",
+                str(json_path),
+                "--plot",
+                str(plot_dir),
+                "--markdown",
+                str(directory / "bench.md"),
+            ]
         )
     finally:
         mp.undo()
@@ -81,8 +90,14 @@ def test_quick_json_has_every_section_and_machine_info(
     quick_run: tuple[dict[str, Any], Path, str],
 ) -> None:
     """The JSON names every section with a status, the machine, the peers and the config."""
-    result, _, _ = quick_run
+    result, plot_dir, _ = quick_run
     assert set(result["sections"]) == set(SECTIONS)
+    markdown = (plot_dir.parent / "bench.md").read_text()
+    for section in result["sections"].values():
+        if section["status"] == "ok":
+            assert f"**{section['title']}**" in markdown
+            header = "| " + " | ".join(h for h, _ in section["columns"] if h != "spread") + " |"
+            assert header in markdown
     for key, section in result["sections"].items():
         assert section["status"] in ("ok", "skipped"), key
         if section["status"] == "skipped":

@@ -55,6 +55,13 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="write scaling.png, episode.png and speedups.png into DIR",
     )
     parser.add_argument(
+        "--markdown",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the tables and targets as markdown (for the README)",
+    )
+    parser.add_argument(
         "--only",
         nargs="+",
         choices=SECTIONS,
@@ -96,6 +103,7 @@ def run_bench_command(args: argparse.Namespace) -> int:
         0 on success, 2 on a bad option value.
     """
     from applenbv.bench.plots import write_plots
+    from applenbv.bench.report import markdown_summary
     from applenbv.bench.runner import run_bench
 
     try:
@@ -108,6 +116,10 @@ def run_bench_command(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
         print(f"wrote {args.json}")
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(markdown_summary(result))
+        print(f"wrote {args.markdown}")
     if args.plot is not None:
         for path in write_plots(result, args.plot):
             print(f"wrote {path}")

@@ -95,6 +95,7 @@ class Section:
         """The section as a JSON-ready dict (non-finite floats become ``None``)."""
         return {
             "title": self.title,
+            "columns": [list(c) for c in self.columns],
             "status": self.status,
             "reason": self.reason,
             "rows": [{k: _json_value(v) for k, v in row.items()} for row in self.rows],
@@ -191,3 +192,59 @@ def loglog_slope(sizes: Sequence[float], times_ms: Sequence[float]) -> float:
         raise ValueError(f"sizes must not all be equal, got {list(sizes)}")
     slope, _ = np.polyfit(x, y, 1)
     return float(slope)
+
+
+def markdown_summary(result: dict[str, object]) -> str:
+    """A markdown report of a bench result: machine line, one table per section, the targets.
+
+    Parameters
+    ----------
+    result : dict
+        The JSON-ready result of :func:`applenbv.bench.runner.run_bench` (or its JSON loaded).
+
+    Returns
+    -------
+    str
+        Markdown text.
+    """
+    machine = result.get("machine", {})
+    assert isinstance(machine, dict)
+    lines = [
+        f"Machine: {machine.get('cpus')} CPUs, load average (1, 5, 15 min) "
+        f"{machine.get('load_average_1_5_15')} at the start and "
+        f"{machine.get('load_average_at_end')} at the end, Python {machine.get('python')}, "
+        f"numpy {machine.get('numpy')}.",
+        "",
+    ]
+    sections = result.get("sections", {})
+    assert isinstance(sections, dict)
+    for section in sections.values():
+        if not isinstance(section, dict) or section.get("status") != "ok":
+            continue
+        columns = [c for c in section.get("columns", []) if c[0] != "spread"]
+        lines.append(f"**{section['title']}**")
+        lines.append("")
+        lines.append("| " + " | ".join(h for h, _ in columns) + " |")
+        lines.append("|" + "|".join("---" for _ in columns) + "|")
+        for row in section.get("rows", []):
+            lines.append("| " + " | ".join(format_cell(row.get(k)) for _, k in columns) + " |")
+        for note in section.get("notes", []):
+            lines.append(f"\n{note}")
+        for skipped in section.get("skipped", []):
+            lines.append(f"\nSkipped {skipped['what']}: {skipped['reason']}")
+        lines.append("")
+    targets = result.get("targets", [])
+    assert isinstance(targets, list)
+    if targets:
+        lines += [
+            "**Targets**",
+            "",
+            "| target | value | goal | met | detail |",
+            "|---|---|---|---|---|",
+        ]
+        for t in targets:
+            lines.append(
+                f"| {t['name']} | {format_cell(t['value'])} | {t['goal']} | "
+                f"{'yes' if t['met'] else 'NO'} | {t['detail']} |"
+            )
+    return "\n".join(lines) + "\n"
