@@ -71,7 +71,12 @@ def write_plots(result: dict[str, Any], directory: Path) -> list[Path]:
         names = [r["stage"] for r in rows]
         shares = [r["share_pct"] or 0.0 for r in rows]
         bars = ax.barh(names[::-1], shares[::-1], color="tab:red")
-        ax.bar_label(bars, labels=[f"{v:.1f}%" for v in shares[::-1]], fontsize=8, padding=2)
+        ax.bar_label(
+            bars,
+            labels=[f"{v:.1f}%" if v >= 1.0 else f"{v:.2f}%" for v in shares[::-1]],
+            fontsize=8,
+            padding=2,
+        )
         ax.set_xlabel("share of episode wall time (%)")
         ax.set_title("applenbv bench: episode breakdown")
         fig.tight_layout()
