@@ -760,25 +760,49 @@ impl VoxelMap {
         match kbox.cells() {
             Some(cells) if cells <= DENSE_MAX_CELLS => {
                 let words = cells.div_ceil(64) as usize;
+                let strides = [
+                    (kbox.dims[1] * kbox.dims[2]) as i64,
+                    kbox.dims[2] as i64,
+                    1_i64,
+                ];
                 let bits = rays
                     .par_chunks(chunk_len)
                     .map(|chunk| {
                         let mut bits = vec![0_u64; words];
-                        let mut set = |k: VoxelKey| {
-                            let i = kbox.index(k);
-                            if let Some(w) = bits.get_mut(i >> 6) {
-                                *w |= 1 << (i & 63);
-                            }
-                        };
                         for (_, r) in chunk {
                             if r.hit {
                                 // The end voxel is a hit and leaves the miss set later anyway,
-                                // so the faster inclusive slab walk gives the same set.
-                                ray::walk(origin, r.end, key_origin, r.key_end, vs, true, &mut set);
-                            } else {
-                                ray::walk(
-                                    origin, r.end, key_origin, r.key_end, vs, false, &mut set,
+                                // so the inclusive walk gives the same set.
+                                let mut cursor = BitCursor {
+                                    index: kbox.index(key_origin) as i64,
+                                    strides,
+                                    bits: &mut bits,
+                                };
+                                let walked = ray::slab_walk_with(
+                                    origin,
+                                    r.end,
+                                    key_origin,
+                                    r.key_end,
+                                    vs,
+                                    &mut cursor,
                                 );
+                                if !walked {
+                                    ray::walk(
+                                        origin,
+                                        r.end,
+                                        key_origin,
+                                        r.key_end,
+                                        vs,
+                                        true,
+                                        |k| {
+                                            set_bit(&mut bits, kbox, k);
+                                        },
+                                    );
+                                }
+                            } else {
+                                ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
+                                    set_bit(&mut bits, kbox, k);
+                                });
                             }
                         }
                         bits
@@ -950,6 +974,36 @@ fn subtract_sorted(misses: Vec<VoxelKey>, hits: &[HitGroup]) -> Vec<VoxelKey> {
             !(j < hits.len() && hits[j].key == *k)
         })
         .collect()
+}
+
+fn set_bit(bits: &mut [u64], kbox: &KeyBox, key: VoxelKey) {
+    let i = kbox.index(key);
+    if let Some(w) = bits.get_mut(i >> 6) {
+        *w |= 1 << (i & 63);
+    }
+}
+
+/// Marks the voxels of a slab walk in a dense bitset over a [`KeyBox`], tracking the linear index
+/// incrementally (one add per step instead of a key-to-index computation per voxel).
+struct BitCursor<'a> {
+    index: i64,
+    strides: [i64; 3],
+    bits: &'a mut [u64],
+}
+
+impl ray::Cursor for BitCursor<'_> {
+    #[inline]
+    fn visit(&mut self) {
+        let i = self.index as usize;
+        if let Some(w) = self.bits.get_mut(i >> 6) {
+            *w |= 1 << (i & 63);
+        }
+    }
+
+    #[inline]
+    fn step(&mut self, axis: usize, dir: i32) {
+        self.index += i64::from(dir) * self.strides.get(axis).copied().unwrap_or(0);
+    }
 }
 
 /// Indices of the set bits of a word, lowest first.

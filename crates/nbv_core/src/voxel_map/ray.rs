@@ -190,8 +190,65 @@ pub(crate) fn slab_walk(
     key_start: VoxelKey,
     key_end: VoxelKey,
     voxel_size: f64,
-    mut mark: impl FnMut(VoxelKey),
+    mark: impl FnMut(VoxelKey),
 ) {
+    let mut cursor = KeyCursor {
+        key: key_start,
+        f: mark,
+    };
+    if !slab_walk_with(start, end, key_start, key_end, voxel_size, &mut cursor) {
+        traverse(start, end, key_start, key_end, voxel_size, true, cursor.f);
+    }
+}
+
+/// Follows the walk of [`slab_walk_with`]: `visit` is called on the current voxel, `step`
+/// moves the current voxel by `dir` (±1) along `axis`.
+pub(crate) trait Cursor {
+    /// The current voxel is on the path.
+    fn visit(&mut self);
+    /// Move the current voxel one step.
+    fn step(&mut self, axis: usize, dir: i32);
+}
+
+struct KeyCursor<F> {
+    key: VoxelKey,
+    f: F,
+}
+
+impl<F: FnMut(VoxelKey)> Cursor for KeyCursor<F> {
+    #[inline]
+    fn visit(&mut self) {
+        (self.f)(self.key);
+    }
+
+    #[inline]
+    fn step(&mut self, axis: usize, dir: i32) {
+        if let Some(k) = self.key.get_mut(axis) {
+            *k += dir;
+        }
+    }
+}
+
+/// `floor(x)` as an integer without a libm call (x86-64's baseline has no `roundsd`); exact for
+/// `|x| < 2^62`, which the callers' clamping ranges guarantee (NaN gives 0, then clamped).
+#[inline]
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    t - i64::from((t as f64) > x)
+}
+
+/// The slab walk on an abstract cursor (starting at `key_start`); returns `false` without
+/// visiting anything when keys and coordinates disagree along the dominant axis (rounding at a
+/// boundary), in which case the caller takes the exact DDA.
+#[inline]
+pub(crate) fn slab_walk_with(
+    start: [f64; 3],
+    end: [f64; 3],
+    key_start: VoxelKey,
+    key_end: VoxelKey,
+    voxel_size: f64,
+    cursor: &mut impl Cursor,
+) -> bool {
     let d = [end[0] - start[0], end[1] - start[1], end[2] - start[2]];
     let ad = d.map(f64::abs);
     let a = if ad[0] >= ad[1] {
@@ -212,16 +269,16 @@ pub(crate) fn slab_walk(
     };
     let n_slabs = (i64::from(key_end[a]) - i64::from(key_start[a])).unsigned_abs();
     if n_slabs > 0 && (d[a] == 0.0 || (d[a] > 0.0) != (key_end[a] > key_start[a])) {
-        // Keys and coordinates disagree (rounding at a boundary): take the exact DDA.
-        traverse(start, end, key_start, key_end, voxel_size, true, mark);
-        return;
+        return false;
     }
     let step_a: i32 = if key_end[a] >= key_start[a] { 1 } else { -1 };
     let step_b: i32 = if key_end[b] >= key_start[b] { 1 } else { -1 };
     let step_c: i32 = if key_end[c] >= key_start[c] { 1 } else { -1 };
-    let (lo_b, hi_b) = (key_start[b].min(key_end[b]), key_start[b].max(key_end[b]));
-    let (lo_c, hi_c) = (key_start[c].min(key_end[c]), key_start[c].max(key_end[c]));
     let inv_da = if d[a] == 0.0 { 0.0 } else { 1.0 / d[a] };
+    let inv_vs = 1.0 / voxel_size;
+    // Along b and c in voxel units: position at the slab boundary s is (start + s d) / vs.
+    let (sb0, sc0) = (start[b] * inv_vs, start[c] * inv_vs);
+    let (db, dc) = (d[b] * inv_vs, d[c] * inv_vs);
     let mut key = key_start;
     for i in 0..=n_slabs {
         let (kb_out, kc_out) = if i == n_slabs {
@@ -229,22 +286,24 @@ pub(crate) fn slab_walk(
         } else {
             let boundary = f64::from(key[a] + i32::from(step_a > 0)) * voxel_size;
             let s = (boundary - start[a]) * inv_da;
-            let kb = ((start[b] + s * d[b]) / voxel_size).floor();
-            let kc = ((start[c] + s * d[c]) / voxel_size).floor();
+            let kb = floor_i64(sb0 + s * db);
+            let kc = floor_i64(sc0 + s * dc);
             // Clamp to the monotone range from the current key to the end key.
+            let (kb_now, kc_now) = (i64::from(key[b]), i64::from(key[c]));
+            let (kb_end, kc_end) = (i64::from(key_end[b]), i64::from(key_end[c]));
             let kb = if step_b > 0 {
-                kb.clamp(f64::from(key[b]), f64::from(hi_b))
+                kb.clamp(kb_now, kb_end.max(kb_now))
             } else {
-                kb.clamp(f64::from(lo_b), f64::from(key[b]))
+                kb.clamp(kb_end.min(kb_now), kb_now)
             };
             let kc = if step_c > 0 {
-                kc.clamp(f64::from(key[c]), f64::from(hi_c))
+                kc.clamp(kc_now, kc_end.max(kc_now))
             } else {
-                kc.clamp(f64::from(lo_c), f64::from(key[c]))
+                kc.clamp(kc_end.min(kc_now), kc_now)
             };
             (kb as i32, kc as i32)
         };
-        mark(key);
+        cursor.visit();
         // Walk inside the slab to (kb_out, kc_out), crossing whichever boundary comes first.
         while key[b] != kb_out || key[c] != kc_out {
             let step_on_b = if key[b] == kb_out {
@@ -258,15 +317,19 @@ pub(crate) fn slab_walk(
             };
             if step_on_b {
                 key[b] += step_b;
+                cursor.step(b, step_b);
             } else {
                 key[c] += step_c;
+                cursor.step(c, step_c);
             }
-            mark(key);
+            cursor.visit();
         }
         if i < n_slabs {
             key[a] += step_a;
+            cursor.step(a, step_a);
         }
     }
+    true
 }
 
 #[cfg(test)]
