@@ -3,8 +3,9 @@
 The scan is a synthetic 640x480 depth image (pinhole camera, 62.4 deg horizontal field of view)
 of five spheres in front of a tilted plane, ray-cast analytically, rays about 0.3-1 m long. Both
 maps are built from scratch for every repeat, at 1 cm and at 5 mm, in the same run; the script
-prints the median times, the ratio (OctoMap time / VoxelMap time) and the agreement of the
-occupied and free voxel sets (intersection over union).
+prints the median wall times, the speed-up (OctoMap time / VoxelMap time), the median CPU time
+of the process (all threads; less sensitive to other load on a shared machine) and the agreement
+of the occupied and free voxel sets (intersection over union).
 
 Usage: ``python benches/bench_voxel_map.py [--quick] [--repeats N]``.
 """
@@ -94,15 +95,19 @@ def main() -> None:
     for res in (0.01, 0.005):
         ours: list[float] = []
         theirs: list[float] = []
+        ours_cpu: list[float] = []
+        theirs_cpu: list[float] = []
         for _ in range(repeats):
             vm = VoxelMap(res)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             vm.insert_scan(points, origin)
             ours.append(time.perf_counter() - t0)
+            ours_cpu.append(time.process_time() - c0)
             tree = octomap.OcTree(res)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             tree.insertPointCloud(points, origin)
             theirs.append(time.perf_counter() - t0)
+            theirs_cpu.append(time.process_time() - c0)
         t_ours, t_theirs = statistics.median(ours), statistics.median(theirs)
         occ, free = octomap_keys(tree, res)
         ours_occ = {tuple(k) for k in vm.occupied_keys().tolist()}
@@ -112,6 +117,11 @@ def main() -> None:
             f"OctoMap {t_theirs * 1000:8.1f} ms | speed-up (OctoMap / VoxelMap) "
             f"{t_theirs / t_ours:5.1f}x | voxels {vm.n_voxels} | IoU occupied "
             f"{iou(ours_occ, occ):.4f} free {iou(ours_free, free):.4f}"
+        )
+        c_ours, c_theirs = statistics.median(ours_cpu), statistics.median(theirs_cpu)
+        print(
+            f"      CPU time (all threads): VoxelMap {c_ours * 1000:8.1f} ms | "
+            f"OctoMap {c_theirs * 1000:8.1f} ms | ratio {c_theirs / c_ours:5.1f}x"
         )
 
 

@@ -660,29 +660,40 @@ impl VoxelMap {
 
     /// Checks the voxel limit, then applies the scan's miss and hit updates in key order.
     fn apply(&mut self, misses: &[VoxelKey], hits: &[HitGroup]) -> Result<()> {
-        // 4. Check the limit before changing anything.
-        let new_voxels = misses
-            .par_iter()
-            .with_min_len(4096)
-            .filter(|k| !self.cells.contains_key(*k))
-            .count()
-            + hits
+        // 4. Check the limit before changing anything. When even "every voxel of the scan is
+        // new" fits, the exact count (one more hash lookup per voxel) is not needed.
+        let upper = self.cells.len() as u64 + misses.len() as u64 + hits.len() as u64;
+        let new_voxels = if upper <= self.params.max_voxels {
+            if self.cells.is_empty() {
+                misses.len() + hits.len()
+            } else {
+                0 // let the table grow as needed rather than over-reserve
+            }
+        } else {
+            let new_voxels = misses
                 .par_iter()
-                .filter(|h| !self.cells.contains_key(&h.key))
-                .count();
-        let total = self.cells.len() as u64 + new_voxels as u64;
-        if total > self.params.max_voxels {
-            return Err(NbvError::LimitExceeded {
-                what: "the voxel map",
-                needed: format!(
-                    "{total} voxels ({} now + {new_voxels} new from this scan)",
-                    self.cells.len()
-                ),
-                limit: format!("max_voxels = {}", self.params.max_voxels),
-                hint:
-                    "raise max_voxels, use a larger voxel_size_m or a max_range_m, or clear the map",
-            });
-        }
+                .with_min_len(4096)
+                .filter(|k| !self.cells.contains_key(*k))
+                .count()
+                + hits
+                    .par_iter()
+                    .filter(|h| !self.cells.contains_key(&h.key))
+                    .count();
+            let total = self.cells.len() as u64 + new_voxels as u64;
+            if total > self.params.max_voxels {
+                return Err(NbvError::LimitExceeded {
+                    what: "the voxel map",
+                    needed: format!(
+                        "{total} voxels ({} now + {new_voxels} new from this scan)",
+                        self.cells.len()
+                    ),
+                    limit: format!("max_voxels = {}", self.params.max_voxels),
+                    hint: "raise max_voxels, use a larger voxel_size_m or a max_range_m, or \
+                           clear the map",
+                });
+            }
+            new_voxels
+        };
 
         // 5. Apply, in key order.
         self.cells.reserve(new_voxels);
