@@ -7,8 +7,8 @@
 //!
 //! Modules:
 //! - [`error`]: the one error type and argument checks shared by every module.
-//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by parallel
-//!   3-D DDA ray casting with the `OctoMap` update rule; queries, unknown-voxel counts along rays, save/load.
+//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by
+//!   parallel 3-D DDA ray casting with the `OctoMap` rule; queries, unknown counts, save/load.
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;
