@@ -758,6 +758,76 @@ impl VoxelMap {
     }
 
     /// The de-duplicated miss keys of all rays (excluding each ray's end voxel), sorted.
+    /// The dense-bitset path of [`Self::miss_keys`] (the key box has `cells` cells).
+    fn dense_miss_keys(
+        &self,
+        rays: &[(usize, Ray)],
+        origin: [f64; 3],
+        key_origin: VoxelKey,
+        kbox: &KeyBox,
+        cells: u64,
+        chunk_len: usize,
+    ) -> Vec<VoxelKey> {
+        let vs = self.params.voxel_size_m;
+        let words = cells.div_ceil(64) as usize;
+        let strides = [
+            (kbox.dims[1] * kbox.dims[2]) as i64,
+            kbox.dims[2] as i64,
+            1_i64,
+        ];
+        let bits = rays
+            .par_chunks(chunk_len)
+            .map(|chunk| {
+                let mut bits = vec![0_u64; words];
+                for (_, r) in chunk {
+                    if r.hit {
+                        // The end voxel is a hit and leaves the miss set later anyway,
+                        // so the inclusive walk gives the same set.
+                        let mut cursor = BitCursor {
+                            index: kbox.index(key_origin) as i64,
+                            strides,
+                            bits: &mut bits,
+                        };
+                        let walked = ray::slab_walk_with(
+                            origin,
+                            r.end,
+                            key_origin,
+                            r.key_end,
+                            vs,
+                            &mut cursor,
+                        );
+                        if !walked {
+                            ray::walk(origin, r.end, key_origin, r.key_end, vs, true, |k| {
+                                set_bit(&mut bits, kbox, k);
+                            });
+                        }
+                    } else {
+                        ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
+                            set_bit(&mut bits, kbox, k);
+                        });
+                    }
+                }
+                bits
+            })
+            .reduce_with(|mut a, b| {
+                a.par_iter_mut()
+                    .with_min_len(1 << 14)
+                    .zip(b.par_iter())
+                    .for_each(|(x, y)| *x |= *y);
+                a
+            })
+            .unwrap_or_default();
+        bits.par_chunks(1 << 12)
+            .enumerate()
+            .flat_map_iter(|(c, chunk)| {
+                let base = (c as u64) << 18;
+                chunk.iter().enumerate().flat_map(move |(w, &word)| {
+                    BitIter(word).map(move |b| kbox.key(base + ((w as u64) << 6) + b))
+                })
+            })
+            .collect()
+    }
+
     fn miss_keys(
         &self,
         rays: &[(usize, Ray)],
@@ -770,72 +840,7 @@ impl VoxelMap {
         let chunk_len = rays.len().div_ceil(n_chunks).max(1);
         match kbox.cells() {
             Some(cells) if cells <= DENSE_MAX_CELLS => {
-                let words = cells.div_ceil(64) as usize;
-                let strides = [
-                    (kbox.dims[1] * kbox.dims[2]) as i64,
-                    kbox.dims[2] as i64,
-                    1_i64,
-                ];
-                let bits = rays
-                    .par_chunks(chunk_len)
-                    .map(|chunk| {
-                        let mut bits = vec![0_u64; words];
-                        for (_, r) in chunk {
-                            if r.hit {
-                                // The end voxel is a hit and leaves the miss set later anyway,
-                                // so the inclusive walk gives the same set.
-                                let mut cursor = BitCursor {
-                                    index: kbox.index(key_origin) as i64,
-                                    strides,
-                                    bits: &mut bits,
-                                };
-                                let walked = ray::slab_walk_with(
-                                    origin,
-                                    r.end,
-                                    key_origin,
-                                    r.key_end,
-                                    vs,
-                                    &mut cursor,
-                                );
-                                if !walked {
-                                    ray::walk(
-                                        origin,
-                                        r.end,
-                                        key_origin,
-                                        r.key_end,
-                                        vs,
-                                        true,
-                                        |k| {
-                                            set_bit(&mut bits, kbox, k);
-                                        },
-                                    );
-                                }
-                            } else {
-                                ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
-                                    set_bit(&mut bits, kbox, k);
-                                });
-                            }
-                        }
-                        bits
-                    })
-                    .reduce_with(|mut a, b| {
-                        a.par_iter_mut()
-                            .with_min_len(1 << 14)
-                            .zip(b.par_iter())
-                            .for_each(|(x, y)| *x |= *y);
-                        a
-                    })
-                    .unwrap_or_default();
-                Ok(bits
-                    .par_chunks(1 << 12)
-                    .enumerate()
-                    .flat_map_iter(|(c, chunk)| {
-                        let base = (c as u64) << 18;
-                        chunk.iter().enumerate().flat_map(move |(w, &word)| {
-                            BitIter(word).map(move |b| kbox.key(base + ((w as u64) << 6) + b))
-                        })
-                    })
-                    .collect())
+                Ok(self.dense_miss_keys(rays, origin, key_origin, kbox, cells, chunk_len))
             }
             _ => {
                 let limit = self.params.max_voxels as usize;
