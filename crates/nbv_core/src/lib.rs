@@ -11,8 +11,8 @@
 //! - [`planner`]: next-best-view selection with apple identities and visited bins across calls.
 //! - [`views`]: look-at rotations, the view for a bin and the reachability clamps.
 //! - [`sphere_fit`]: RANSAC multi-sphere fitting (local 4-point samples, LM refinement).
-//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by parallel
-//!   3-D DDA ray casting with the `OctoMap` update rule; queries, unknown-voxel counts along rays, save/load.
+//! - [`voxel_map`]: probabilistic occupancy map on a sparse hashed voxel grid, updated by
+//!   parallel 3-D DDA ray casting with the `OctoMap` rule; queries, unknown counts, save/load.
 #![cfg_attr(docsrs, feature(doc_cfg))]
 
 pub mod error;

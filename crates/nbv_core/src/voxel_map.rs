@@ -660,29 +660,40 @@ impl VoxelMap {
 
     /// Checks the voxel limit, then applies the scan's miss and hit updates in key order.
     fn apply(&mut self, misses: &[VoxelKey], hits: &[HitGroup]) -> Result<()> {
-        // 4. Check the limit before changing anything.
-        let new_voxels = misses
-            .par_iter()
-            .with_min_len(4096)
-            .filter(|k| !self.cells.contains_key(*k))
-            .count()
-            + hits
+        // 4. Check the limit before changing anything. When even "every voxel of the scan is
+        // new" fits, the exact count (one more hash lookup per voxel) is not needed.
+        let upper = self.cells.len() as u64 + misses.len() as u64 + hits.len() as u64;
+        let new_voxels = if upper <= self.params.max_voxels {
+            if self.cells.is_empty() {
+                misses.len() + hits.len()
+            } else {
+                0 // let the table grow as needed rather than over-reserve
+            }
+        } else {
+            let new_voxels = misses
                 .par_iter()
-                .filter(|h| !self.cells.contains_key(&h.key))
-                .count();
-        let total = self.cells.len() as u64 + new_voxels as u64;
-        if total > self.params.max_voxels {
-            return Err(NbvError::LimitExceeded {
-                what: "the voxel map",
-                needed: format!(
-                    "{total} voxels ({} now + {new_voxels} new from this scan)",
-                    self.cells.len()
-                ),
-                limit: format!("max_voxels = {}", self.params.max_voxels),
-                hint:
-                    "raise max_voxels, use a larger voxel_size_m or a max_range_m, or clear the map",
-            });
-        }
+                .with_min_len(4096)
+                .filter(|k| !self.cells.contains_key(*k))
+                .count()
+                + hits
+                    .par_iter()
+                    .filter(|h| !self.cells.contains_key(&h.key))
+                    .count();
+            let total = self.cells.len() as u64 + new_voxels as u64;
+            if total > self.params.max_voxels {
+                return Err(NbvError::LimitExceeded {
+                    what: "the voxel map",
+                    needed: format!(
+                        "{total} voxels ({} now + {new_voxels} new from this scan)",
+                        self.cells.len()
+                    ),
+                    limit: format!("max_voxels = {}", self.params.max_voxels),
+                    hint: "raise max_voxels, use a larger voxel_size_m or a max_range_m, or \
+                           clear the map",
+                });
+            }
+            new_voxels
+        };
 
         // 5. Apply, in key order.
         self.cells.reserve(new_voxels);
@@ -747,6 +758,76 @@ impl VoxelMap {
     }
 
     /// The de-duplicated miss keys of all rays (excluding each ray's end voxel), sorted.
+    /// The dense-bitset path of [`Self::miss_keys`] (the key box has `cells` cells).
+    fn dense_miss_keys(
+        &self,
+        rays: &[(usize, Ray)],
+        origin: [f64; 3],
+        key_origin: VoxelKey,
+        kbox: &KeyBox,
+        cells: u64,
+        chunk_len: usize,
+    ) -> Vec<VoxelKey> {
+        let vs = self.params.voxel_size_m;
+        let words = cells.div_ceil(64) as usize;
+        let strides = [
+            (kbox.dims[1] * kbox.dims[2]) as i64,
+            kbox.dims[2] as i64,
+            1_i64,
+        ];
+        let bits = rays
+            .par_chunks(chunk_len)
+            .map(|chunk| {
+                let mut bits = vec![0_u64; words];
+                for (_, r) in chunk {
+                    if r.hit {
+                        // The end voxel is a hit and leaves the miss set later anyway,
+                        // so the inclusive walk gives the same set.
+                        let mut cursor = BitCursor {
+                            index: kbox.index(key_origin) as i64,
+                            strides,
+                            bits: &mut bits,
+                        };
+                        let walked = ray::slab_walk_with(
+                            origin,
+                            r.end,
+                            key_origin,
+                            r.key_end,
+                            vs,
+                            &mut cursor,
+                        );
+                        if !walked {
+                            ray::walk(origin, r.end, key_origin, r.key_end, vs, true, |k| {
+                                set_bit(&mut bits, kbox, k);
+                            });
+                        }
+                    } else {
+                        ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
+                            set_bit(&mut bits, kbox, k);
+                        });
+                    }
+                }
+                bits
+            })
+            .reduce_with(|mut a, b| {
+                a.par_iter_mut()
+                    .with_min_len(1 << 14)
+                    .zip(b.par_iter())
+                    .for_each(|(x, y)| *x |= *y);
+                a
+            })
+            .unwrap_or_default();
+        bits.par_chunks(1 << 12)
+            .enumerate()
+            .flat_map_iter(|(c, chunk)| {
+                let base = (c as u64) << 18;
+                chunk.iter().enumerate().flat_map(move |(w, &word)| {
+                    BitIter(word).map(move |b| kbox.key(base + ((w as u64) << 6) + b))
+                })
+            })
+            .collect()
+    }
+
     fn miss_keys(
         &self,
         rays: &[(usize, Ray)],
@@ -759,48 +840,7 @@ impl VoxelMap {
         let chunk_len = rays.len().div_ceil(n_chunks).max(1);
         match kbox.cells() {
             Some(cells) if cells <= DENSE_MAX_CELLS => {
-                let words = cells.div_ceil(64) as usize;
-                let bits = rays
-                    .par_chunks(chunk_len)
-                    .map(|chunk| {
-                        let mut bits = vec![0_u64; words];
-                        let mut set = |k: VoxelKey| {
-                            let i = kbox.index(k);
-                            if let Some(w) = bits.get_mut(i >> 6) {
-                                *w |= 1 << (i & 63);
-                            }
-                        };
-                        for (_, r) in chunk {
-                            if r.hit {
-                                // The end voxel is a hit and leaves the miss set later anyway,
-                                // so the faster inclusive slab walk gives the same set.
-                                ray::walk(origin, r.end, key_origin, r.key_end, vs, true, &mut set);
-                            } else {
-                                ray::walk(
-                                    origin, r.end, key_origin, r.key_end, vs, false, &mut set,
-                                );
-                            }
-                        }
-                        bits
-                    })
-                    .reduce_with(|mut a, b| {
-                        a.par_iter_mut()
-                            .with_min_len(1 << 14)
-                            .zip(b.par_iter())
-                            .for_each(|(x, y)| *x |= *y);
-                        a
-                    })
-                    .unwrap_or_default();
-                Ok(bits
-                    .par_chunks(1 << 12)
-                    .enumerate()
-                    .flat_map_iter(|(c, chunk)| {
-                        let base = (c as u64) << 18;
-                        chunk.iter().enumerate().flat_map(move |(w, &word)| {
-                            BitIter(word).map(move |b| kbox.key(base + ((w as u64) << 6) + b))
-                        })
-                    })
-                    .collect())
+                Ok(self.dense_miss_keys(rays, origin, key_origin, kbox, cells, chunk_len))
             }
             _ => {
                 let limit = self.params.max_voxels as usize;
@@ -950,6 +990,36 @@ fn subtract_sorted(misses: Vec<VoxelKey>, hits: &[HitGroup]) -> Vec<VoxelKey> {
             !(j < hits.len() && hits[j].key == *k)
         })
         .collect()
+}
+
+fn set_bit(bits: &mut [u64], kbox: &KeyBox, key: VoxelKey) {
+    let i = kbox.index(key);
+    if let Some(w) = bits.get_mut(i >> 6) {
+        *w |= 1 << (i & 63);
+    }
+}
+
+/// Marks the voxels of a slab walk in a dense bitset over a [`KeyBox`], tracking the linear index
+/// incrementally (one add per step instead of a key-to-index computation per voxel).
+struct BitCursor<'a> {
+    index: i64,
+    strides: [i64; 3],
+    bits: &'a mut [u64],
+}
+
+impl ray::Cursor for BitCursor<'_> {
+    #[inline]
+    fn visit(&mut self) {
+        let i = self.index as usize;
+        if let Some(w) = self.bits.get_mut(i >> 6) {
+            *w |= 1 << (i & 63);
+        }
+    }
+
+    #[inline]
+    fn step(&mut self, axis: usize, dir: i32) {
+        self.index += i64::from(dir) * self.strides.get(axis).copied().unwrap_or(0);
+    }
 }
 
 /// Indices of the set bits of a word, lowest first.
