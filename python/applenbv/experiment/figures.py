@@ -183,6 +183,8 @@ def _density_figure(path: Path, trials: Rows, *, seed: int) -> None:
     planners = planner_order(r["planner"] for r in rows)
     colors = _colors(planners)
     metrics = ("center_error_mm_mean", "volume_error_pct_abs_mean", "recall")
+    every = sorted({float(r["leaf_density"]) for r in rows})
+    dodge = 0.015 * max(every[-1] - every[0], 0.3)
     fig = _figure(11.0, 3.6)
     axes = fig.subplots(1, len(metrics), squeeze=False)[0]
     for ax, metric in zip(axes, metrics, strict=True):
@@ -200,7 +202,7 @@ def _density_figure(path: Path, trials: Rows, *, seed: int) -> None:
                 means.append(float(np.mean(finite)) if len(finite) else math.nan)
                 lows.append(low)
                 highs.append(high)
-            xs = np.array(densities) + 0.004 * (k - (len(planners) - 1) / 2.0)
+            xs = np.array(densities) + dodge * (k - (len(planners) - 1) / 2.0)
             mean_arr = np.array(means)
             yerr = np.vstack([mean_arr - np.array(lows), np.array(highs) - mean_arr])
             ax.errorbar(
