@@ -73,6 +73,11 @@ def _series(
     return slope
 
 
+def _slope_target(section: Section, name: str, slope: float) -> None:
+    detail = f"slope {slope:.3f}" + (f", {slope - 1.15:.3f} above the goal" if slope > 1.15 else "")
+    section.targets.append(Target(name, slope, "<= 1.15", slope <= 1.15, detail))
+
+
 def run_scaling(cfg: BenchConfig, out: Printer) -> Section:
     """Run the points and apples series.
 
@@ -127,12 +132,7 @@ def run_scaling(cfg: BenchConfig, out: Printer) -> Section:
             cfg.warmup,
             out,
         )
-        detail = f"slope {slope:.3f}" + (
-            f", {slope - 1.15:.3f} above the goal" if slope > 1.15 else ""
-        )
-        section.targets.append(
-            Target("scaling in points (insert_scan)", slope, "<= 1.15", slope <= 1.15, detail)
-        )
+        _slope_target(section, "scaling in points (insert_scan)", slope)
 
     center = np.array([0.5, 0.0, 0.6])
 
@@ -140,7 +140,10 @@ def run_scaling(cfg: BenchConfig, out: Printer) -> Section:
         pts = scans[n].points_in_world + np.array([0.0, 0.0, 0.1])
         return lambda: _core.bin_indices(pts, center, np.zeros(3))
 
-    _series(section, "bin_indices", "points", cfg.scaling_points, bins, repeats, cfg.warmup, out)
+    slope = _series(
+        section, "bin_indices", "points", cfg.scaling_points, bins, 4 * repeats, cfg.warmup, out
+    )
+    _slope_target(section, "scaling in points (bin_indices)", slope)
 
     fit_spheres, why = core_feature("fit_spheres")
     if fit_spheres is None:
@@ -179,7 +182,7 @@ def run_scaling(cfg: BenchConfig, out: Printer) -> Section:
         "apples",
         cfg.scaling_apples,
         select_only,
-        repeats,
+        4 * repeats,
         cfg.warmup,
         out,
     )
