@@ -304,3 +304,17 @@ def test_numpy_selection_matches_the_core_planner() -> None:
         assert (view.apple, view.bin) == expected[:2]
         np.testing.assert_allclose(view.position, expected[2], atol=1e-9)
         ours.mark_visited(view.apple, view.bin)
+
+
+def test_seed_pipeline_repeats_and_merges_touching_apples() -> None:
+    """The seed peer is seeded (same spheres twice) and, like the seed, merges close apples."""
+    o3d = pytest.importorskip("open3d")
+    prs = pytest.importorskip("pyransac3d")
+    cloud = fitting.seed_like_cloud(1)
+    first = fitting.seed_pipeline(o3d, prs, cloud, seed=3)
+    second = fitting.seed_pipeline(o3d, prs, cloud, seed=3)
+    assert [(s.center.tolist(), s.radius) for s in first] == [
+        (s.center.tolist(), s.radius) for s in second
+    ]
+    acc = fitting.accuracy(first, fitting.SEED_LIKE_CENTERS, [fitting.RADIUS_M] * 5)
+    assert acc.found < 5  # DBSCAN(eps=5 cm) joins the touching apples into one cluster

@@ -46,7 +46,7 @@ def _python_fitters(section: Section, out: Printer, seed: int) -> list[tuple[str
             (
                 "seed: Open3D DBSCAN + pyransac3d",
                 "seed",
-                lambda p: fitting.seed_pipeline(o3d, prs, p),
+                lambda p: fitting.seed_pipeline(o3d, prs, p, seed=seed),
             )
         )
     return fitters

@@ -19,6 +19,7 @@ apples of ``benches/bench_sphere_fit.py`` and ``crates/nbv_core/benches/sphere_f
 
 from __future__ import annotations
 
+import random
 import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -145,7 +146,7 @@ def ours(fit_spheres: Any, points: FloatArray, *, seed: int = 0) -> list[Any]:
 
 
 def seed_pipeline(
-    o3d: ModuleType, pyransac3d: ModuleType, points: FloatArray
+    o3d: ModuleType, pyransac3d: ModuleType, points: FloatArray, *, seed: int = 0
 ) -> list[SimpleSphere]:
     """The seed's fitting: Open3D DBSCAN, then pyransac3d per cluster with the threshold schedule.
 
@@ -155,6 +156,8 @@ def seed_pipeline(
         The imported peers.
     points : numpy.ndarray
         ``(N, 3)`` cloud.
+    seed : int
+        Seed of Python's :mod:`random`, which pyransac3d samples with.
 
     Returns
     -------
@@ -164,11 +167,15 @@ def seed_pipeline(
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     labels = np.asarray(cloud.cluster_dbscan(eps=0.05, min_points=10))
     out: list[SimpleSphere] = []
+    # pyransac3d samples with the global `random` module: seed it so that runs repeat. Its 4x4
+    # determinant solver divides by zero on degenerate samples (a numpy warning it ignores).
+    random.seed(seed)
     for label in range(int(labels.max()) + 1 if len(labels) else 0):
         members = np.flatnonzero(labels == label).astype(np.int64)
         cluster = points[members]
         for thresh in (0.01, 1e-3, 1e-4, 1e-5):
-            center, radius, _ = pyransac3d.Sphere().fit(cluster, thresh=thresh)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                center, radius, _ = pyransac3d.Sphere().fit(cluster, thresh=thresh)
             if 0.04 <= radius <= 0.06:
                 out.append(
                     SimpleSphere(np.asarray(center, dtype=np.float64), float(radius), members)
