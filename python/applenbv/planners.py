@@ -38,6 +38,7 @@ Built-in planners
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -325,6 +326,27 @@ def _request_from_view(view: core.View) -> ViewRequest:
     )
 
 
+def bin_view(
+    context: PlannerContext, center: npt.ArrayLike, apple: int, bin_index: int
+) -> ViewRequest:
+    """The view of one bin of the apple at ``center``, built exactly as ``nbv`` builds it.
+
+    :func:`applenbv.view_for_bin` with the context's robot base, shoulder, standoff and reach
+    limits; ``apple`` is the caller's identity of the apple.
+    """
+    cfg = context.config
+    view = core.view_for_bin(
+        np.asarray(center, dtype=np.float64),
+        bin_index,
+        toward_in_world=context.robot_base,
+        shoulder_in_world=context.shoulder,
+        standoff_m=cfg.standoff_m,
+        reach_m=cfg.reach_m,
+        min_z_m=cfg.min_z_m,
+    )
+    return dataclasses.replace(_request_from_view(view), apple=apple, bin=bin_index)
+
+
 class NbvViewPlanner:
     """``nbv``: the core :class:`applenbv.NbvPlanner` behind the planner interface."""
 
@@ -431,25 +453,7 @@ class RandomViewPlanner:
             return None
         apple, bin_index, center = candidates[int(self._rng.integers(len(candidates)))]
         self._visited.add((apple, bin_index))
-        cfg = self._context.config
-        view = core.view_for_bin(
-            center,
-            bin_index,
-            toward_in_world=self._context.robot_base,
-            shoulder_in_world=self._context.shoulder,
-            standoff_m=cfg.standoff_m,
-            reach_m=cfg.reach_m,
-            min_z_m=cfg.min_z_m,
-        )
-        request = _request_from_view(view)
-        return ViewRequest(
-            position=request.position,
-            world_from_camera=request.world_from_camera,
-            target=request.target,
-            apple=apple,
-            bin=bin_index,
-            clamped=request.clamped,
-        )
+        return bin_view(self._context, center, apple, bin_index)
 
     def mark_unreachable(self, view: ViewRequest) -> None:
         """Mark the view's bin visited."""
@@ -536,7 +540,7 @@ class GainPlanner:
             for b in FRONT_BINS:
                 if (apple, b) in self._visited:
                     continue
-                view = self._bin_view(sphere, apple, b)
+                view = bin_view(self._context, sphere.center, apple, b)
                 gain = surface.visible_from(view, self._context)
                 if best is None or gain > best[0]:
                     best = (gain, apple, b, view)
@@ -550,27 +554,6 @@ class GainPlanner:
         """Mark the view's bin visited."""
         if view.apple is not None and view.bin is not None:
             self._visited.add((view.apple, view.bin))
-
-    def _bin_view(self, sphere: SphereLike, apple: int, bin_index: int) -> ViewRequest:
-        cfg = self._context.config
-        view = core.view_for_bin(
-            np.asarray(sphere.center, dtype=np.float64),
-            bin_index,
-            toward_in_world=self._context.robot_base,
-            shoulder_in_world=self._context.shoulder,
-            standoff_m=cfg.standoff_m,
-            reach_m=cfg.reach_m,
-            min_z_m=cfg.min_z_m,
-        )
-        request = _request_from_view(view)
-        return ViewRequest(
-            position=request.position,
-            world_from_camera=request.world_from_camera,
-            target=request.target,
-            apple=apple,
-            bin=bin_index,
-            clamped=request.clamped,
-        )
 
 
 def _fibonacci(n: int) -> FloatArray:
