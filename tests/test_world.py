@@ -56,6 +56,17 @@ def test_color_and_ground_truth_segmentation_agree() -> None:
         assert abs(len(pa) - len(pb)) <= max(5, 0.01 * len(pb))
 
 
+def test_scan_is_perceive_of_render() -> None:
+    """`scan()` is exactly `perceive(render())` (the episode times the two halves apart)."""
+    cfg = CameraConfig(width=160, height=120)
+    with World(seed_scene(), camera=cfg) as world:
+        scan = world.scan()
+        split = world.perceive(world.render())
+    assert len(scan.points_in_world) > 100
+    np.testing.assert_array_equal(scan.points_in_world, split.points_in_world)
+    np.testing.assert_array_equal(scan.sensor_origin_in_world, split.sensor_origin_in_world)
+
+
 def test_world_builds_every_object_with_its_own_client() -> None:
     scene = generate_scene(6, n_apples=4, leaf_density=0.3, n_branches=2)
     with World(scene) as world:

@@ -608,10 +608,10 @@ def _timed_scan(world: WorldLike, times: dict[str, float]) -> ScanLike:
     """Scan, booking render and perception separately when the world allows it.
 
     An :class:`applenbv.world.World` is split into :meth:`World.render` and
-    :func:`applenbv.world.apple_points` with the world's own settings (exactly what
-    :meth:`World.scan` does); any other world's :meth:`scan` is booked as render.
+    :meth:`World.perceive` (together exactly :meth:`World.scan`); any other world's
+    :meth:`scan` is booked as render.
     """
-    from applenbv.world import World, apple_points
+    from applenbv.world import World
 
     if not isinstance(world, World):
         with _timer(times, "render_ms"):
@@ -619,12 +619,7 @@ def _timed_scan(world: WorldLike, times: dict[str, float]) -> ScanLike:
     with _timer(times, "render_ms"):
         frame = world.render()
     with _timer(times, "perception_ms"):
-        return apple_points(
-            frame,
-            method=world.segmentation,
-            apple_body_ids=world.apple_body_ids,
-            max_depth_m=world.camera.far_m,
-        )
+        return world.perceive(frame)
 
 
 def _planner_name(planner: Planner) -> str:

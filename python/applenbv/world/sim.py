@@ -307,15 +307,18 @@ class World:
         """Render a frame from the robot's current camera pose (noise/dropout from ``seed``)."""
         return render(self.client, self.world_from_camera(), self.camera, rng=self._rng)
 
-    def scan(self) -> Scan:
-        """Render from the current camera pose and return the apple points (``segmentation``)."""
-        frame = self.render()
+    def perceive(self, frame: Frame) -> Scan:
+        """The apple points of a rendered frame, with the world's ``segmentation`` method."""
         return apple_points(
             frame,
             method=self.segmentation,
             apple_body_ids=self.apple_body_ids,
             max_depth_m=self.camera.far_m,
         )
+
+    def scan(self) -> Scan:
+        """Render from the current camera pose and return the apple points (``segmentation``)."""
+        return self.perceive(self.render())
 
     # -- moving --------------------------------------------------------------------------------
 
