@@ -207,3 +207,14 @@ def test_batches_keep_cells_whole_and_in_order() -> None:
     cells = [{(r.scene, r.leaf_density) for r in b} for b in batches]
     assert not (cells[0] & cells[1])
     assert not (cells[1] & cells[2])
+
+
+def test_control_settings_do_not_depend_on_the_views() -> None:
+    """A sweep with 8 views lets ``random`` make 8 moves, but its control reference uses the
+    default settings (the same cache entry as a 3-view sweep and ``applenbv run``)."""
+    from applenbv.experiment.runner import control_planner_config, planner_config_for
+    from applenbv.planners import PlannerConfig
+
+    assert planner_config_for((2, 8)).random_moves == 8
+    assert planner_config_for((1, 2)) == PlannerConfig()
+    assert control_planner_config() == PlannerConfig()

@@ -191,6 +191,18 @@ def planner_config_for(views: Sequence[int]) -> PlannerConfig:
     return default if most <= default.random_moves else replace(default, random_moves=most)
 
 
+def control_planner_config() -> PlannerConfig:
+    """The planner settings of the control references: the defaults, whatever the views.
+
+    Only ``random`` reads ``random_moves``, so the control (and its cache key) does not depend on
+    the sweep's view counts: one cached reference per scene serves every sweep and ``applenbv
+    run``.
+    """
+    from applenbv.planners import PlannerConfig
+
+    return PlannerConfig()
+
+
 def build_scene(
     scene: str, leaf_density: float, image_size: tuple[int, int] | None = None
 ) -> Scene:
@@ -502,7 +514,7 @@ def _control_for(run: RunSpec, scene: Scene) -> ControlReference | None:
         scene,
         voxel_size_m=run.voxel_size_m,
         seed=run.control_seed,
-        planner_config=planner_config_for(run.views),
+        planner_config=control_planner_config(),
         cache_dir=run.cache_dir,
     )
     return reference
@@ -619,7 +631,7 @@ def execute_control(task: ControlTask) -> Row:
             scene,
             voxel_size_m=task.voxel_size_m,
             seed=task.control_seed,
-            planner_config=planner_config_for(task.views),
+            planner_config=control_planner_config(),
             cache_dir=task.cache_dir,
         )
         row.update(status="ok", error="", control_views=reference.n_views, cached=int(cached))
