@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import math
 import os
 import shlex
 import sys
@@ -19,6 +18,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn, TextIO
+
+from applenbv import _argtypes as argtypes
 
 if TYPE_CHECKING:
     from applenbv.episode import EpisodeResult, ViewRecord
@@ -43,33 +44,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _image_size(text: str) -> tuple[int, int]:
-    parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.isdigit() for p in parts):
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 160x120, got {text!r}")
-    return int(parts[0]), int(parts[1])
-
-
 def _add_run(subparsers: argparse._SubParsersAction[_Parser]) -> None:
     from applenbv.planners import planner_names
 
@@ -88,21 +62,26 @@ def _add_run(subparsers: argparse._SubParsersAction[_Parser]) -> None:
     )
     run.add_argument(
         "--views",
-        type=_non_negative_int,
+        type=argtypes.non_negative_int,
         default=None,
         help="moves after the start scan (default: until the planner stops)",
     )
-    run.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default 0)")
+    run.add_argument(
+        "--seed", type=argtypes.non_negative_int, default=0, help="random seed (default 0)"
+    )
     run.add_argument(
         "--out", type=Path, default=None, help="output directory (default ./applenbv-out/<time>/)"
     )
     run.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
     run.add_argument(
-        "--voxel-size", type=_positive_float, default=0.01, help="voxel size in m (default 0.01)"
+        "--voxel-size",
+        type=argtypes.positive_float,
+        default=0.01,
+        help="voxel size in m (default 0.01)",
     )
     run.add_argument(
         "--image-size",
-        type=_image_size,
+        type=argtypes.image_size,
         default=None,
         help="render WIDTHxHEIGHT images instead of the scene's camera size (same FOV)",
     )

@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from applenbv import _argtypes as argtypes
 from applenbv.experiment.spec import ExperimentSpec, parse_floats, parse_ints, parse_scenes
 
 __all__ = ["CAMERA_PRESETS", "add_experiment_parser", "run_experiment_command", "spec_from_args"]
@@ -33,43 +34,6 @@ CAMERA_PRESETS: dict[str, tuple[int, int] | None] = {
     "small": (160, 120),
     "medium": (320, 240),
 }
-
-
-def _image_size(text: str) -> tuple[int, int]:
-    parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.isdigit() for p in parts) or min(map(int, parts)) < 8:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 160x120, got {text!r}")
-    return int(parts[0]), int(parts[1])
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not value > 0.0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -115,13 +79,21 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="comma-separated leaf densities of generated scenes; seed/TOML scenes run at 0 only "
         "(default 0)",
     )
-    parser.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
     parser.add_argument(
-        "--repeats", type=_positive_int, default=1, help="seeds per cell: seed..seed+R-1 (1)"
+        "--seed", type=argtypes.non_negative_int, default=0, help="base seed (default 0)"
+    )
+    parser.add_argument(
+        "--repeats",
+        type=argtypes.positive_int,
+        default=1,
+        help="seeds per cell: seed..seed+R-1 (1)",
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
-        "--workers", type=_positive_int, default=None, help="local processes (default: CPU count)"
+        "--workers",
+        type=argtypes.positive_int,
+        default=None,
+        help="local processes (default: CPU count)",
     )
     parser.add_argument(
         "--ray",
@@ -131,7 +103,10 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     size = parser.add_mutually_exclusive_group()
     size.add_argument(
-        "--image-size", type=_image_size, default=None, help="render WIDTHxHEIGHT (same FOV)"
+        "--image-size",
+        type=argtypes.image_size,
+        default=None,
+        help="render WIDTHxHEIGHT (same FOV)",
     )
     size.add_argument(
         "--camera",
@@ -141,7 +116,10 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
         "scene's camera (default)",
     )
     parser.add_argument(
-        "--voxel-size", type=_positive_float, default=0.01, help="voxel size in m (default 0.01)"
+        "--voxel-size",
+        type=argtypes.positive_float,
+        default=0.01,
+        help="voxel size in m (default 0.01)",
     )
     parser.add_argument(
         "--cache-dir", default=None, help="control cache directory (default ~/.cache/applenbv)"

@@ -1,0 +1,61 @@
+"""Argument types shared by the command-line parsers (`applenbv run`, `experiment`, `bench`).
+
+Each turns one command-line string into a value or raises :class:`argparse.ArgumentTypeError`
+with a message that says what was expected and what came.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["image_size", "non_negative_int", "positive_float", "positive_int"]
+
+#: Smallest image side accepted by :func:`image_size` (px).
+MIN_IMAGE_SIDE_PX = 8
+
+
+def _int(text: str, what: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+
+
+def positive_int(text: str) -> int:
+    """An integer ``>= 1``."""
+    value = _int(text, "a positive integer")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """An integer ``>= 0``."""
+    value = _int(text, "a non-negative integer")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number ``> 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels, each side at least :data:`MIN_IMAGE_SIDE_PX`."""
+    parts = text.lower().split("x")
+    if (
+        len(parts) != 2
+        or not all(p.isdigit() for p in parts)
+        or min(map(int, parts)) < MIN_IMAGE_SIDE_PX
+    ):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 160x120, got {text!r}")
+    return int(parts[0]), int(parts[1])
