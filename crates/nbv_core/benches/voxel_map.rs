@@ -1,12 +1,13 @@
 //! Criterion bench: one synthetic depth scan (spheres in front of a tilted plane, as in
 //! `benches/bench_voxel_map.py`) inserted into an empty `VoxelMap` at 1 cm and 5 mm.
 //!
+//! Each resolution is timed with the default `RayMode::PerEndVoxel` and with `RayMode::PerPoint`.
 //! `NBV_BENCH_WIDTH` / `NBV_BENCH_HEIGHT` set the image size (default 640x480 = 307,200 rays).
 
 #![allow(clippy::expect_used, missing_docs)] // a bench binary: criterion_main! makes `main`
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use nbv_core::voxel_map::VoxelMap;
+use nbv_core::voxel_map::{RayMode, VoxelMap};
 
 const SPHERES: [([f64; 3], f64); 5] = [
     ([0.05, 0.02, 0.45], 0.06),
@@ -75,18 +76,25 @@ fn bench_insert(c: &mut Criterion) {
     );
     let mut group = c.benchmark_group("voxel_map_insert_scan");
     group.sample_size(10);
+    // The default (one ray per quarter-voxel group of endpoints) and one ray per point.
+    let modes = [
+        ("", RayMode::PerEndVoxel),
+        ("_per_point", RayMode::PerPoint),
+    ];
     for (name, vs) in [("1cm", 0.01), ("5mm", 0.005)] {
-        group.bench_function(format!("{name}_{}pts", points.len()), |b| {
-            b.iter_batched(
-                || VoxelMap::new(vs).expect("valid voxel size"),
-                |mut map| {
-                    map.insert_scan(&points, [0.0; 3], None)
-                        .expect("valid scan");
-                    map
-                },
-                BatchSize::LargeInput,
-            );
-        });
+        for (suffix, mode) in modes {
+            group.bench_function(format!("{name}_{}pts{suffix}", points.len()), |b| {
+                b.iter_batched(
+                    || VoxelMap::new(vs).expect("valid voxel size"),
+                    |mut map| {
+                        map.insert_scan_with(&points, [0.0; 3], None, mode)
+                            .expect("valid scan");
+                        map
+                    },
+                    BatchSize::LargeInput,
+                );
+            });
+        }
     }
     group.finish();
 }
