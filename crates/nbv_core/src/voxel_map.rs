@@ -20,10 +20,10 @@
 //!   is OctoMap's `discretize` idea refined: the rays' effective ends (endpoints; cut points of
 //!   truncated rays, grouped apart) are grouped by voxel and, inside it, by the half of the voxel
 //!   they lie in along each axis other than the ray's dominant axis (a quarter of the voxel), and
-//!   one ray is cast per group to the mean of its ends. A dense 640×480 depth scan then casts
-//!   ~10x fewer rays at 1 cm; the free set stays within 1% (IoU) of the per-point rule (99.3% at
-//!   1 cm, 99.9% at 5 mm against OctoMap's non-discretized `insertPointCloud` on the 307k-point
-//!   benchmark scan). [`RayMode::PerPoint`] casts one ray per raw point, exactly as OctoMap.
+//!   one ray is cast per group to the mean of its ends. The benchmark's 307k-point 640×480 depth
+//!   scan then casts 40k rays at 1 cm and 155k at 5 mm; its free set stays within 1% (IoU) of
+//!   OctoMap's non-discretized `insertPointCloud` (99.3% at 1 cm, 99.9% at 5 mm; the occupied
+//!   set is unchanged). [`RayMode::PerPoint`] casts one ray per raw point, exactly as OctoMap.
 //!   Either way the hit set, hit counts and endpoint means come from every raw point;
 //! - with `max_range_m`, a ray longer than the range is cut at `origin + max_range_m · direction`;
 //!   its voxels up to but excluding the voxel of the cut point go into the miss set and no voxel
@@ -157,8 +157,10 @@ pub enum RayMode {
     /// One ray per distinct endpoint voxel (OctoMap's `discretize` mode, with the ray aimed at
     /// the mean of the voxel's raw endpoints rather than its centre); truncated rays are grouped
     /// the same way by the voxel of their cut point and aimed at the mean of the cut points.
-    /// The default: dense depth scans put tens of points in one voxel, so this casts 10-40x
-    /// fewer rays, and the free set stays within 1% (IoU) of the per-point rule.
+    /// Each voxel is split in half along the two axes other than the ray's dominant one, so a
+    /// group is a quarter voxel. The default: dense depth scans put tens of points in one
+    /// voxel, so this casts 2-8x fewer rays, and the free set stays within 1% (IoU) of the
+    /// per-point rule on the agreement and benchmark scans.
     #[default]
     PerEndVoxel,
     /// One ray per raw point, exactly as OctoMap's (non-discretized) `insertPointCloud`.
