@@ -100,17 +100,18 @@ def iou(a: NDArray[np.int64], b: NDArray[np.int64]) -> float:
 ORIGINS = ((0.0, 0.0, 0.0), (0.25, -0.1, 0.05), (-0.2, 0.15, -0.05))
 
 
+@pytest.mark.parametrize("rays", ["grouped", "per_point"])
 @pytest.mark.parametrize("res", [0.01, 0.005])
 @pytest.mark.parametrize("max_range_m", [None, 0.7])
 def test_occupied_and_free_sets_and_query_states_agree_with_octomap(
-    res: float, max_range_m: float | None
+    res: float, max_range_m: float | None, rays: str
 ) -> None:
     ours = VoxelMap(res)
     tree = octomap.OcTree(res)
     for origin in ORIGINS:
         pts = depth_scan(origin)
         o = np.asarray(origin, dtype=np.float64)
-        stats = ours.insert_scan(pts, o, max_range_m=max_range_m)
+        stats = ours.insert_scan(pts, o, max_range_m=max_range_m, rays=rays)
         tree.insertPointCloud(pts, o, maxrange=-1.0 if max_range_m is None else max_range_m)
         if max_range_m is not None:
             assert stats.n_truncated > 0  # the max-range branch is really exercised
@@ -141,8 +142,8 @@ def test_occupied_and_free_sets_and_query_states_agree_with_octomap(
             theirs[i] = VoxelMap.UNKNOWN
     agreement = float((mine == theirs).mean())
     print(
-        f"res {res} max_range {max_range_m}: IoU occupied {iou_occ:.4f} free {iou_free:.4f}, "
-        f"query agreement {agreement:.4f}"
+        f"{rays} res {res} max_range {max_range_m}: IoU occupied {iou_occ:.4f} "
+        f"free {iou_free:.4f}, query agreement {agreement:.4f}"
     )
     assert agreement >= 0.99, f"query agreement {agreement:.4f}"
     assert {0, 1, 2} <= set(theirs.tolist())

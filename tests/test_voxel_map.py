@@ -295,3 +295,26 @@ def test_every_finite_endpoint_ends_up_occupied_after_one_scan(
     assert stats.n_hit_voxels == len({tuple(k) for k in np.floor(pts / 0.25).tolist()})
     assert (m.query(pts) == VoxelMap.OCCUPIED).all()
     assert stats.n_hit_voxels + stats.n_miss_voxels == m.n_voxels
+
+
+def test_grouped_rays_keep_every_hit_and_mean_of_the_per_point_rule() -> None:
+    """`rays="grouped"` changes only which free voxels are carved, never the hits or means."""
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(20_000, 3))
+    d[:, 0] = np.abs(d[:, 0]) + 2.0
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    points = d * rng.uniform(0.5, 0.9, size=(len(d), 1))
+    grouped, exact = VoxelMap(0.01), VoxelMap(0.01)
+    grouped.insert_scan(points, [0.0, 0.0, 0.0])
+    exact.insert_scan(points, [0.0, 0.0, 0.0], rays="per_point")
+    np.testing.assert_array_equal(grouped.occupied_keys(), exact.occupied_keys())
+    np.testing.assert_array_equal(grouped.occupied_hit_counts(), exact.occupied_hit_counts())
+    np.testing.assert_allclose(grouped.occupied_point_means(), exact.occupied_point_means())
+    a = {tuple(k) for k in grouped.free_keys().tolist()}
+    b = {tuple(k) for k in exact.free_keys().tolist()}
+    assert len(a & b) / len(a | b) >= 0.99
+
+
+def test_unknown_ray_mode_is_a_value_error() -> None:
+    with pytest.raises(ValueError, match="rays must be 'grouped' or 'per_point', got \"all\""):
+        VoxelMap(0.01).insert_scan([[1.0, 0.0, 0.0]], [0.0, 0.0, 0.0], rays="all")

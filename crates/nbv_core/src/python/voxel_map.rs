@@ -9,7 +9,7 @@ use pyo3::types::{PyAny, PyBool, PyInt};
 
 use super::arrays::{points_n3, scalar, vector3};
 use super::errors::{detach, guarded};
-use crate::voxel_map::{self as core, VoxelMapParams};
+use crate::voxel_map::{self as core, RayMode, VoxelMapParams};
 
 /// What one `VoxelMap.insert_scan` did.
 #[pyclass(name = "ScanStats", module = "applenbv", frozen, eq, get_all)]
@@ -149,14 +149,24 @@ impl PyVoxelMap {
     }
 
     /// Integrates one scan and returns what it did.
-    #[pyo3(signature = (points_in_world, sensor_origin_in_world, *, max_range_m = None))]
+    #[pyo3(signature = (points_in_world, sensor_origin_in_world, *, max_range_m = None, rays = "grouped"))]
     fn insert_scan(
         &mut self,
         py: Python<'_>,
         points_in_world: &Bound<'_, PyAny>,
         sensor_origin_in_world: &Bound<'_, PyAny>,
         max_range_m: Option<&Bound<'_, PyAny>>,
+        rays: &str,
     ) -> PyResult<PyScanStats> {
+        let mode = match rays {
+            "grouped" => RayMode::PerEndVoxel,
+            "per_point" => RayMode::PerPoint,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "rays must be 'grouped' or 'per_point', got {other:?}"
+                )))
+            }
+        };
         let points = points_n3(points_in_world, "points_in_world")?;
         let origin = vector3(sensor_origin_in_world, "sensor_origin_in_world")?;
         let max_range = match max_range_m {
@@ -165,7 +175,10 @@ impl PyVoxelMap {
         };
         let points = rows(&points)?;
         let inner = &mut self.inner;
-        detach(py, || inner.insert_scan(&points, origin, max_range)).map(PyScanStats::from)
+        detach(py, || {
+            inner.insert_scan_with(&points, origin, max_range, mode)
+        })
+        .map(PyScanStats::from)
     }
 
     /// Keys of the occupied voxels, sorted, shape (K, 3) int64.
