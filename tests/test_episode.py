@@ -247,3 +247,13 @@ def test_control_reference_is_cached_and_bounds_the_coverage(tmp_path: Path) -> 
         assert 0.2 < apple.coverage_vs_control < 1.3
         assert apple.control_voxel_recall is not None
         assert apple.control_voxel_recall <= 1.0
+
+
+def test_stage_list_names_every_stage_time_field() -> None:
+    """`STAGES` (used by the experiment CSVs and the bench) is exactly StageTimes' fields."""
+    import dataclasses
+
+    from applenbv.episode import STAGES, StageTimes
+
+    assert [f.name for f in dataclasses.fields(StageTimes)] == [f"{s}_ms" for s in STAGES]
+    assert list(StageTimes(ik_ms=2.0).to_json()) == [f"{s}_ms" for s in STAGES]

@@ -155,6 +155,19 @@ class EpisodeConfig:
             raise ValueError(f"max_attempts must be >= 1, got {self.max_attempts}")
 
 
+#: The stages of one view, in the order of the loop (each is a ``<stage>_ms`` field of
+#: :class:`StageTimes`).
+STAGES: tuple[str, ...] = (
+    "render",
+    "perception",
+    "integration",
+    "fitting",
+    "selection",
+    "ik",
+    "motion",
+)
+
+
 @dataclass(frozen=True)
 class StageTimes:
     """Time of each stage of one view (ms); ``0.0`` for a stage the view did not run."""
@@ -169,15 +182,7 @@ class StageTimes:
 
     def to_json(self) -> dict[str, float]:
         """The timings as a dict keyed by stage name with the ``_ms`` suffix."""
-        return {
-            "render_ms": self.render_ms,
-            "perception_ms": self.perception_ms,
-            "integration_ms": self.integration_ms,
-            "fitting_ms": self.fitting_ms,
-            "selection_ms": self.selection_ms,
-            "ik_ms": self.ik_ms,
-            "motion_ms": self.motion_ms,
-        }
+        return {f"{stage}_ms": float(getattr(self, f"{stage}_ms")) for stage in STAGES}
 
 
 @dataclass(frozen=True)

@@ -14,17 +14,7 @@ from dataclasses import replace
 from applenbv.bench.config import BenchConfig
 from applenbv.bench.peers import core_feature
 from applenbv.bench.report import Printer, Section, Target
-
-#: Stages in the order of the loop, as named in :class:`applenbv.episode.StageTimes`.
-STAGES: tuple[str, ...] = (
-    "render",
-    "perception",
-    "integration",
-    "fitting",
-    "selection",
-    "ik",
-    "motion",
-)
+from applenbv.episode import STAGES
 
 
 def run_episode_breakdown(cfg: BenchConfig, out: Printer) -> Section:

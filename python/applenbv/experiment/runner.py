@@ -58,10 +58,11 @@ from typing import TYPE_CHECKING, Any, TextIO
 import numpy as np
 import numpy.typing as npt
 
-from applenbv.episode import Episode, EpisodeResult, WorldLike
+from applenbv.episode import STAGES, Episode, EpisodeResult, WorldLike
 from applenbv.experiment.executors import Executor, make_executor
 from applenbv.experiment.progress import Progress
 from applenbv.experiment.spec import ExperimentSpec, RunSpec, TrialKey, is_generated
+from applenbv.metrics import MEAN_FIELDS
 
 if TYPE_CHECKING:
     from applenbv.episode import ViewRecord
@@ -74,25 +75,6 @@ Row = dict[str, Any]
 
 KEY_COLUMNS: tuple[str, ...] = ("planner", "views", "scene", "leaf_density", "seed")
 RUN_KEY_COLUMNS: tuple[str, ...] = ("planner", "scene", "leaf_density", "seed")
-_MEAN_FIELDS: tuple[str, ...] = (
-    "center_error_mm",
-    "radius_error_mm",
-    "volume_error_pct",
-    "volume_error_pct_abs",
-    "coverage_vs_control",
-    "control_voxel_recall",
-    "surface_coverage",
-    "n_points",
-)
-_STAGES: tuple[str, ...] = (
-    "render",
-    "perception",
-    "integration",
-    "fitting",
-    "selection",
-    "ik",
-    "motion",
-)
 #: Columns of ``trials.csv`` and ``curves.csv``.
 TRIAL_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS,
@@ -111,10 +93,10 @@ TRIAL_COLUMNS: tuple[str, ...] = (
     "n_invented",
     "recall",
     "precision",
-    *(f"{name}_mean" for name in _MEAN_FIELDS),
+    *(f"{name}_mean" for name in MEAN_FIELDS),
     "selection_ms_mean",
     "selection_ms_max",
-    *(f"{stage}_ms_total" for stage in _STAGES),
+    *(f"{stage}_ms_total" for stage in STAGES),
     "episode_wall_ms",
     "control_views",
 )
@@ -150,7 +132,7 @@ VIEW_COLUMNS: tuple[str, ...] = (
     "n_points_added",
     "n_occupied",
     "n_spheres",
-    *(f"{stage}_ms" for stage in _STAGES),
+    *(f"{stage}_ms" for stage in STAGES),
 )
 #: Columns of ``controls.csv``.
 CONTROL_COLUMNS: tuple[str, ...] = (
@@ -168,8 +150,8 @@ TIMING_COLUMNS: frozenset[str] = frozenset(
         "selection_ms_mean",
         "selection_ms_max",
         "episode_wall_ms",
-        *(f"{stage}_ms_total" for stage in _STAGES),
-        *(f"{stage}_ms" for stage in _STAGES),
+        *(f"{stage}_ms_total" for stage in STAGES),
+        *(f"{stage}_ms" for stage in STAGES),
         "seconds",
         "cached",
     }
@@ -413,9 +395,9 @@ def _trial_row(
         episode_wall_ms=result.wall_ms,
         control_views=None if control is None else control.n_views,
     )
-    for name in _MEAN_FIELDS:
+    for name in MEAN_FIELDS:
         row[f"{name}_mean"] = metrics.means.get(f"{name}_mean")
-    for stage in _STAGES:
+    for stage in STAGES:
         row[f"{stage}_ms_total"] = float(sum(getattr(v.times, f"{stage}_ms") for v in views))
     return row
 
@@ -467,7 +449,7 @@ def _view_rows(run: RunSpec, result: EpisodeResult) -> list[Row]:
             n_occupied=view.n_occupied,
             n_spheres=view.n_spheres,
         )
-        for stage in _STAGES:
+        for stage in STAGES:
             row[f"{stage}_ms"] = getattr(view.times, f"{stage}_ms")
         rows.append(row)
     return rows
