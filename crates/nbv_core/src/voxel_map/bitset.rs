@@ -1,6 +1,6 @@
 //! Dense bitsets over a scan's key bounding box, used to de-duplicate the voxels of many rays.
 
-use super::VoxelKey;
+use super::{ray, VoxelKey};
 
 /// Bounding boxes with at most this many cells are de-duplicated with a dense bitset.
 pub(super) const DENSE_MAX_CELLS: u64 = 1 << 27;
@@ -43,6 +43,29 @@ pub(super) fn set_bit(bits: &mut [u64], kbox: &KeyBox, key: VoxelKey) {
     let i = kbox.index(key);
     if let Some(w) = bits.get_mut(i >> 6) {
         *w |= 1 << (i & 63);
+    }
+}
+
+/// Marks the voxels of a slab walk in a dense bitset over a [`KeyBox`], tracking the linear index
+/// incrementally (one add per step instead of a key-to-index computation per voxel).
+pub(super) struct BitCursor<'a> {
+    pub(super) index: i64,
+    pub(super) strides: [i64; 3],
+    pub(super) bits: &'a mut [u64],
+}
+
+impl ray::Cursor for BitCursor<'_> {
+    #[inline]
+    fn visit(&mut self) {
+        let i = self.index as usize;
+        if let Some(w) = self.bits.get_mut(i >> 6) {
+            *w |= 1 << (i & 63);
+        }
+    }
+
+    #[inline]
+    fn step(&mut self, axis: usize, dir: i32) {
+        self.index += i64::from(dir) * self.strides.get(axis).copied().unwrap_or(0);
     }
 }
 

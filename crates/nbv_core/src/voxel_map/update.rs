@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 use std::hash::{BuildHasher, BuildHasherDefault};
 
-use super::bitset::{set_bit, BitIter, KeyBox, DENSE_MAX_CELLS};
+use super::bitset::{set_bit, BitCursor, BitIter, KeyBox, DENSE_MAX_CELLS};
 use super::grouping::{discretize, group_hits, HitGroup};
 use super::hash::{KeyHasher, KeySet};
 use super::labels::{add_counts, ClassCounts, Label, N_CLASSES};
@@ -369,19 +369,34 @@ impl VoxelMap {
             kbox.dims[2] as i64,
             1_i64,
         ];
-        let index0 = kbox.index(key_origin) as i64;
         let bits = rays
             .par_chunks(chunk_len)
             .map(|chunk| {
                 let mut bits = vec![0_u64; words];
                 for (_, r) in chunk {
-                    // A hit's end voxel leaves the miss set later anyway, so the inclusive walk
-                    // gives the same set; a truncated ray's end voxel is not a miss.
-                    let walked = ray::mark_slab_walk(
-                        origin, r.end, key_origin, r.key_end, vs, r.hit, index0, strides, &mut bits,
-                    );
-                    if !walked {
-                        ray::walk(origin, r.end, key_origin, r.key_end, vs, r.hit, |k| {
+                    if r.hit {
+                        // The end voxel is a hit and leaves the miss set later anyway,
+                        // so the inclusive walk gives the same set.
+                        let mut cursor = BitCursor {
+                            index: kbox.index(key_origin) as i64,
+                            strides,
+                            bits: &mut bits,
+                        };
+                        let walked = ray::slab_walk_with(
+                            origin,
+                            r.end,
+                            key_origin,
+                            r.key_end,
+                            vs,
+                            &mut cursor,
+                        );
+                        if !walked {
+                            ray::walk(origin, r.end, key_origin, r.key_end, vs, true, |k| {
+                                set_bit(&mut bits, kbox, k);
+                            });
+                        }
+                    } else {
+                        ray::walk(origin, r.end, key_origin, r.key_end, vs, false, |k| {
                             set_bit(&mut bits, kbox, k);
                         });
                     }
