@@ -233,8 +233,29 @@ impl<F: FnMut(VoxelKey)> Cursor for KeyCursor<F> {
 /// `|x| < 2^62`, which the callers' clamping ranges are meant to guarantee (NaN gives 0, then
 /// clamped); beyond that it saturates at `i64::MIN` / `i64::MAX` instead of wrapping (found by
 /// the `insert_scan` fuzz target).
+///
+/// The walk calls it twice per slab, so the common case `|x| < 2^31 - 2^10` avoids the
+/// saturating conversions: adding 1.5 * 2^52 rounds `x` to the nearest integer (ties to even),
+/// which then sits in the low bits of the sum's mantissa, and subtracting the constant again
+/// gives that integer exactly as an `f64` to compare with `x`. The result is the same
+/// ([`floor_i64_saturating`] does the rest; a test compares the two).
 #[inline]
 fn floor_i64(x: f64) -> i64 {
+    /// 1.5 * 2^52: the sum with any |x| < 2^51 lies in [2^52, 2^53), where the ulp is 1.
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2_147_482_624.0 {
+        let y = x + ROUND;
+        // The low 32 bits of the mantissa hold round(x) in two's complement.
+        let rounded = i64::from(y.to_bits() as u32 as i32);
+        rounded - i64::from((y - ROUND) > x)
+    } else {
+        floor_i64_saturating(x)
+    }
+}
+
+/// [`floor_i64`] by saturating conversion, for any `x`.
+#[inline]
+fn floor_i64_saturating(x: f64) -> i64 {
     let t = x as i64;
     t.saturating_sub(i64::from((t as f64) > x))
 }
@@ -293,15 +314,16 @@ pub(crate) fn slab_walk_with(
             // Clamp to the monotone range from the current key to the end key.
             let (kb_now, kc_now) = (i64::from(key[b]), i64::from(key[c]));
             let (kb_end, kc_end) = (i64::from(key_end[b]), i64::from(key_end[c]));
+            // (max then min: `clamp` without its bounds assertion; the bounds are ordered.)
             let kb = if step_b > 0 {
-                kb.clamp(kb_now, kb_end.max(kb_now))
+                kb.max(kb_now).min(kb_end.max(kb_now))
             } else {
-                kb.clamp(kb_end.min(kb_now), kb_now)
+                kb.max(kb_end.min(kb_now)).min(kb_now)
             };
             let kc = if step_c > 0 {
-                kc.clamp(kc_now, kc_end.max(kc_now))
+                kc.max(kc_now).min(kc_end.max(kc_now))
             } else {
-                kc.clamp(kc_end.min(kc_now), kc_now)
+                kc.max(kc_end.min(kc_now)).min(kc_now)
             };
             (kb as i32, kc as i32)
         };
@@ -341,6 +363,71 @@ mod slab_tests {
 
     fn key(p: [f64; 3], vs: f64) -> VoxelKey {
         p.map(|c| (c / vs).floor() as i32)
+    }
+
+    /// The fast path of `floor_i64` agrees with the saturating conversion everywhere: near
+    /// integers and halves (ties), around the fast path's bound, and for any bit pattern.
+    #[test]
+    fn floor_fast_path_equals_the_saturating_floor() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            1e300,
+            -1e300,
+        ];
+        for k in [
+            0_i64,
+            1,
+            2,
+            3,
+            7,
+            100,
+            12_345,
+            1 << 20,
+            1 << 30,
+            (1 << 31) - 1,
+            1 << 31,
+        ] {
+            for sign in [1.0, -1.0] {
+                let k = sign * k as f64;
+                for off in [0.0, 0.5, 0.25, 0.75, 1e-9, -1e-9, 1.0, -1.0, -0.5] {
+                    let x = k + off;
+                    xs.extend([x, x.next_up(), x.next_down()]);
+                }
+            }
+        }
+        for bound in [
+            2_147_482_624.0_f64,
+            2_147_483_648.0,
+            2_251_799_813_685_248.0,
+        ] {
+            for sign in [1.0, -1.0] {
+                let x = sign * bound;
+                xs.extend([x, x.next_up(), x.next_down(), x + 0.5, x - 0.5]);
+            }
+        }
+        for x in xs {
+            assert_eq!(floor_i64(x), floor_i64_saturating(x), "x = {x:e}");
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn floor_agrees_for_any_bits(bits in any::<u64>(), small in -3.0e9_f64..3.0e9) {
+            let x = f64::from_bits(bits);
+            prop_assert_eq!(floor_i64(x), floor_i64_saturating(x));
+            prop_assert_eq!(floor_i64(small), floor_i64_saturating(small));
+            let half = small.round() + 0.5;
+            prop_assert_eq!(floor_i64(half), floor_i64_saturating(half));
+        }
     }
 
     proptest! {
