@@ -302,54 +302,56 @@ pub(crate) fn slab_walk_with(
     // Along b and c in voxel units: position at the slab boundary s is (start + s d) / vs.
     let (sb0, sc0) = (start[b] * inv_vs, start[c] * inv_vs);
     let (db, dc) = (d[b] * inv_vs, d[c] * inv_vs);
-    let mut key = key_start;
+    // The current key as three scalars (an array indexed by the runtime axes a, b, c would
+    // live in memory, its loads and stores on the walk's dependency chain).
+    let (mut ka, mut kb, mut kc) = (key_start[a], key_start[b], key_start[c]);
     for i in 0..=n_slabs {
         let (kb_out, kc_out) = if i == n_slabs {
             (key_end[b], key_end[c])
         } else {
-            let boundary = f64::from(key[a] + i32::from(step_a > 0)) * voxel_size;
+            let boundary = f64::from(ka + i32::from(step_a > 0)) * voxel_size;
             let s = (boundary - start[a]) * inv_da;
-            let kb = floor_i64(sb0 + s * db);
-            let kc = floor_i64(sc0 + s * dc);
+            let raw_b = floor_i64(sb0 + s * db);
+            let raw_c = floor_i64(sc0 + s * dc);
             // Clamp to the monotone range from the current key to the end key.
-            let (kb_now, kc_now) = (i64::from(key[b]), i64::from(key[c]));
+            let (kb_now, kc_now) = (i64::from(kb), i64::from(kc));
             let (kb_end, kc_end) = (i64::from(key_end[b]), i64::from(key_end[c]));
             // (max then min: `clamp` without its bounds assertion; the bounds are ordered.)
-            let kb = if step_b > 0 {
-                kb.max(kb_now).min(kb_end.max(kb_now))
+            let out_b = if step_b > 0 {
+                raw_b.max(kb_now).min(kb_end.max(kb_now))
             } else {
-                kb.max(kb_end.min(kb_now)).min(kb_now)
+                raw_b.max(kb_end.min(kb_now)).min(kb_now)
             };
-            let kc = if step_c > 0 {
-                kc.max(kc_now).min(kc_end.max(kc_now))
+            let out_c = if step_c > 0 {
+                raw_c.max(kc_now).min(kc_end.max(kc_now))
             } else {
-                kc.max(kc_end.min(kc_now)).min(kc_now)
+                raw_c.max(kc_end.min(kc_now)).min(kc_now)
             };
-            (kb as i32, kc as i32)
+            (out_b as i32, out_c as i32)
         };
         cursor.visit();
         // Walk inside the slab to (kb_out, kc_out), crossing whichever boundary comes first.
-        while key[b] != kb_out || key[c] != kc_out {
-            let step_on_b = if key[b] == kb_out {
+        while kb != kb_out || kc != kc_out {
+            let step_on_b = if kb == kb_out {
                 false
-            } else if key[c] == kc_out {
+            } else if kc == kc_out {
                 true
             } else {
-                let sb = (f64::from(key[b] + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
-                let sc = (f64::from(key[c] + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
+                let sb = (f64::from(kb + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
+                let sc = (f64::from(kc + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
                 sb < sc
             };
             if step_on_b {
-                key[b] += step_b;
+                kb += step_b;
                 cursor.step(b, step_b);
             } else {
-                key[c] += step_c;
+                kc += step_c;
                 cursor.step(c, step_c);
             }
             cursor.visit();
         }
         if i < n_slabs {
-            key[a] += step_a;
+            ka += step_a;
             cursor.step(a, step_a);
         }
     }
