@@ -80,8 +80,9 @@ pub(super) fn discretize(
 ) -> (Vec<HitGroup>, Vec<(usize, Ray)>) {
     let inv2 = 2.0 / voxel_size;
     let bias = i64::from(KEY_LIMIT);
-    // Sort key: truncated flag (bit 96), key + 2^30 per axis (31 bits each, < 2^31 since
-    // |key| <= 2^30), cell (3 bits). A stable sort keeps the rows in order within a group.
+    // Sort key: truncated flag (bit 99), key + 2^30 per axis (32 bits each: |key| <= 2^30, so
+    // the biased key is in 0..=2^31, one value more than 31 bits hold), cell (3 bits). A stable
+    // sort keeps the rows in order within a group.
     let mut items: Vec<(u128, usize)> = rays
         .par_iter()
         .enumerate()
@@ -101,7 +102,7 @@ pub(super) fn discretize(
                 // floor(2 p / vs) - 2 key is 0 or 1: which half of the voxel the point is in.
                 let half = (r.end[i] * inv2).floor() - 2.0 * f64::from(r.key_end[i]);
                 cell |= u128::from(i != dominant && half >= 1.0) << i;
-                packed = (packed << 31) | u128::from((i64::from(r.key_end[i]) + bias) as u32);
+                packed = (packed << 32) | u128::from((i64::from(r.key_end[i]) + bias) as u32);
             }
             // Positions in `rays` follow the rows.
             ((packed << 3) | cell, j)

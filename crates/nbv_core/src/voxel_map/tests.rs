@@ -798,3 +798,22 @@ fn save_leaves_no_temporary_file_and_replaces_atomically() {
     assert!(err.to_string().contains("missing/map.bin"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn grouping_keeps_apart_the_end_keys_at_the_two_edges_of_the_key_range() {
+    // Biased by +2^30, the key 2^30 needs 32 bits; packed in 31 it would alias the next
+    // axis' key -2^30 + 1 (here (0, 2^30, 0) against (1, -2^30, 0)).
+    let edge = f64::from(KEY_LIMIT);
+    let ray = |key_end: VoxelKey| super::update::Ray {
+        end: key_end.map(|k| f64::from(k) + 0.5),
+        key_end,
+        hit: true,
+    };
+    let rays = [(0, ray([0, KEY_LIMIT, 0])), (1, ray([1, -KEY_LIMIT, 0]))];
+    let (hits, cast) = super::grouping::discretize(&rays, [0.0, 0.0, 0.0], 1.0, None);
+    assert_eq!(edge, 1_073_741_824.0);
+    assert_eq!(hits.len(), 2);
+    assert_eq!(cast.len(), 2);
+    let keys: Vec<VoxelKey> = hits.iter().map(|h| h.key).collect();
+    assert_eq!(keys, vec![[0, KEY_LIMIT, 0], [1, -KEY_LIMIT, 0]]);
+}
