@@ -20,6 +20,9 @@ PLANNERS = ("nbv", "random", "random-view")
 #: Mean coverage after 3 moves per planner (nbv clearly best).
 COVERAGE = {"nbv": 0.97, "random": 0.70, "random-view": 0.85}
 CENTER_MM = {"nbv": 1.0, "random": 3.0, "random-view": 2.0}
+#: Spread of the standardised interval errors per planner: nbv's intervals are calibrated
+#: (z ~ N(0, 1)), random's over-confident (errors twice the stated sigma).
+Z_SPREAD = {"nbv": 1.0, "random": 2.0, "random-view": 1.0}
 
 
 def synthetic_sweep(
@@ -81,6 +84,8 @@ def synthetic_sweep(
                                 "true_index": a,
                                 "detected": 1,
                                 "volume_error_pct_abs": float(abs(rng.normal(2.0, 1.0))),
+                                "diameter_z": float(rng.normal(0.0, Z_SPREAD[planner])),
+                                "volume_z": float(rng.normal(0.0, Z_SPREAD[planner])),
                                 "control_surface_coverage": 0.2 + 0.1 * a,
                                 "observable": 0.2 + 0.1 * a >= 0.3,
                             }

@@ -28,6 +28,7 @@ EXPECTED_FIGURES = {
     "coverage_curves",
     "error_vs_density",
     "selection_times",
+    "calibration",
 }
 
 
@@ -49,7 +50,9 @@ def test_tukey_rule_removes_only_far_values() -> None:
 def test_figures_are_written_and_not_blank(tmp_path: Path) -> None:
     """Every figure of the module docstring is a PNG with more than one colour in it."""
     rows = write_synthetic_sweep(tmp_path)
-    figures = make_figures(tmp_path, rows["trials"], rows["curves"], rows["views"])
+    figures = make_figures(
+        tmp_path, rows["trials"], rows["curves"], rows["views"], apples=rows["apples"]
+    )
     assert {f.name for f in figures} == EXPECTED_FIGURES
     from matplotlib.image import imread
 
@@ -86,6 +89,16 @@ def test_report_is_self_contained_and_has_the_numbers(tmp_path: Path) -> None:
     assert "nbv vs random-view" in text
     assert "nbv vs random" in text
     assert text.count("class='met'") >= 3
+    assert '<h2 id="calibration">' in text
+    assert "id='fig-calibration'" in text
+
+
+def test_figures_without_apple_rows_have_no_calibration_plot(tmp_path: Path) -> None:
+    """The calibration plot needs apples.csv rows with intervals; without them it is left out
+    (and every other figure is still written)."""
+    rows = write_synthetic_sweep(tmp_path)
+    figures = make_figures(tmp_path, rows["trials"], rows["curves"], rows["views"])
+    assert {f.name for f in figures} == EXPECTED_FIGURES - {"calibration"}
 
 
 @pytest.mark.slow

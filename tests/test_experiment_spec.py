@@ -89,6 +89,10 @@ def test_paired_design_every_planner_on_every_cell_with_the_same_seed() -> None:
         ({"leaf_densities": (4.0,)}, r"leaf_densities: expected numbers in \[0, 3\]"),
         ({"repeats": 0}, "repeats"),
         ({"image_size": (4, 4)}, "image_size"),
+        ({"stop": "early"}, "stop: expected one of planner, confident, got 'early'"),
+        ({"confident_width_m": 0.0}, "confident_width_m: expected a finite number > 0"),
+        ({"confident_width_m": float("nan")}, "confident_width_m"),
+        ({"confident_width_m": True}, "confident_width_m"),
     ],
 )
 def test_bad_grids_are_rejected(kwargs: dict[str, object], fragment: str) -> None:
@@ -137,6 +141,39 @@ def test_command_line_builds_the_spec() -> None:
     assert args.handler.__name__ == "run_experiment_command"
 
 
+def test_stop_rule_reaches_every_run_and_the_settings() -> None:
+    """--stop confident --confident-width-mm 8.5 gives every run the confident stop at 8.5 mm,
+    and is a setting (a resumed sweep must share it); the default is the planner's stop."""
+    args = _parse(
+        [
+            "experiment",
+            "--scenes",
+            "seed,generated:0-1",
+            "--planners",
+            "nbv,random",
+            "--views",
+            "8",
+            "--stop",
+            "confident",
+            "--confident-width-mm",
+            "8.5",
+            "--out",
+            "x",
+        ]
+    )
+    spec = spec_from_args(args)
+    assert spec.stop == "confident"
+    assert spec.confident_width_m == pytest.approx(0.0085)
+    assert {(r.stop, r.confident_width_m) for r in spec.runs()} == {
+        ("confident", spec.confident_width_m)
+    }
+    assert spec.settings()["stop"] == "confident"
+    assert spec.settings()["confident_width_m"] == spec.confident_width_m
+    default = spec_from_args(_parse(["experiment", "--out", "x"]))
+    assert (default.stop, default.confident_width_m) == ("planner", 0.003)
+    assert {r.stop for r in default.runs()} == {"planner"}
+
+
 def test_command_line_rejects_bad_values(capsys: pytest.CaptureFixture[str]) -> None:
     """Bad flag values stop argparse with status 2; a bad list fails when the spec is built."""
     with pytest.raises(SystemExit) as info:
@@ -145,6 +182,13 @@ def test_command_line_rejects_bad_values(capsys: pytest.CaptureFixture[str]) -> 
     assert "expected a positive integer, got '0'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="unknown planner"):
         spec_from_args(_parse(["experiment", "--out", "x", "--planners", "nbv,oracle"]))
+    with pytest.raises(SystemExit) as info:
+        _parse(["experiment", "--out", "x", "--stop", "never"])
+    assert info.value.code == 2
+    assert "invalid choice: 'never'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        _parse(["experiment", "--out", "x", "--confident-width-mm", "-1"])
+    assert info.value.code == 2
 
 
 def test_csv_round_trip_is_exact_and_drops_cut_rows(tmp_path: Path) -> None:

@@ -300,3 +300,50 @@ def test_without_control_coverage_is_none_and_json_has_every_field() -> None:
     two = ControlReference((c.astype(np.int64), c.astype(np.int64)), 1, "k", VOXEL)
     with pytest.raises(ValueError, match="control has 2 apples"):
         _eval(c, r, c, r, _shell_snapshot(c, r), control=two)
+
+
+def test_intervals_give_coverage_flags_bounds_and_standardised_errors() -> None:
+    """Two estimates of two spheres of radius 4 cm: the first's intervals hold the truth, the
+    second's do not (too narrow, above it); the bounds are reported as given, and z is the error
+    over the half-width facing the truth, divided by 1.96; a missed apple has none of them."""
+    true_c = np.array([[0.8, -0.2, 0.6], [0.8, 0.0, 0.6], [0.8, 0.2, 0.6]])
+    true_r = np.full(3, 0.04)
+    truth = _truth(true_c, true_r)
+    true_v = sphere_volume(0.04)
+    est_d = np.array([0.081, 0.084])
+    est_v = np.array([1.02 * true_v, 1.10 * true_v])
+    d_ci = np.array([[0.078, 0.085], [0.083, 0.085]])
+    v_ci = np.array([[0.95 * true_v, 1.10 * true_v], [1.05 * true_v, 1.20 * true_v]])
+    m = evaluate(
+        true_c[:2],
+        est_d,
+        est_v,
+        truth,
+        _shell_snapshot(true_c, true_r),
+        estimated_diameter_ci_m=d_ci,
+        estimated_volume_ci_m3=v_ci,
+    )
+    first, second, missed = m.apples
+    assert (first.diameter_in_ci95, first.volume_in_ci95) == (True, True)
+    assert (second.diameter_in_ci95, second.volume_in_ci95) == (False, False)
+    assert (first.diameter_ci95_low_m, first.diameter_ci95_high_m) == (0.078, 0.085)
+    assert (second.volume_ci95_low_m3, second.volume_ci95_high_m3) == pytest.approx(
+        (1.05 * true_v, 1.20 * true_v)
+    )
+    # first: error +1 mm, truth below, lower half-width 3 mm -> z = 1 / (3 / 1.96).
+    assert first.diameter_z == pytest.approx(1.0 / (3.0 / 1.959963984540054))
+    # second: error +4 mm, lower half-width 1 mm -> z = 4 * 1.96 > 1.96 (outside).
+    assert second.diameter_z == pytest.approx(4.0 * 1.959963984540054)
+    assert second.volume_z is not None
+    assert second.volume_z > 1.96
+    assert missed.diameter_z is None
+    assert missed.volume_in_ci95 is None
+    with pytest.raises(ValueError, match="estimated_volume_ci_m3 needs 2"):
+        evaluate(
+            true_c[:2],
+            est_d,
+            est_v,
+            truth,
+            _shell_snapshot(true_c, true_r),
+            estimated_volume_ci_m3=v_ci[:1],
+        )

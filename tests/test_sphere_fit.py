@@ -222,6 +222,14 @@ def test_bad_points_raise_naming_the_argument(
         ({"model_error_m": -1e-3}, NbvError, "model_error_m must be a finite number >= 0"),
         ({"model_error_m": float("inf")}, NbvError, "model_error_m must be a finite"),
         ({"model_error_m": "x"}, TypeError, "model_error_m must be a number"),
+        (
+            {"shape_error_fraction": -0.01},
+            NbvError,
+            r"shape_error_fraction must be a finite number in \[0, 1\), got -0.01",
+        ),
+        ({"shape_error_fraction": 1.0}, NbvError, "shape_error_fraction must be a finite"),
+        ({"shape_error_fraction": float("nan")}, NbvError, "shape_error_fraction"),
+        ({"shape_error_fraction": "x"}, TypeError, "shape_error_fraction must be a number"),
         ({"shape_model": "box"}, ValueError, "shape_model must be 'auto' or 'sphere', got 'box'"),
         ({"shape_model": 3}, TypeError, "shape_model must be a str"),
     ],
@@ -414,3 +422,23 @@ def test_extreme_finite_values_give_a_sane_result_or_a_clear_error(
         assert s.inlier_indices.max() < len(cloud)
         lo, hi = s.diameter_ci95_m
         assert lo <= s.diameter_m <= hi
+
+
+def test_shape_error_widens_the_diameter_interval_by_kappa_times_the_diameter() -> None:
+    """The default caliper shape error (2.25 % of the diameter) widens the diameter interval to
+    hypot(model sigma, 0.0225 D) per 1.96, keeps the estimate and the volume interval, and
+    shape_error_fraction=0 gives the model's own interval."""
+    rng = np.random.default_rng(5)
+    dirs = rng.normal(size=(600, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    dirs = dirs[dirs[:, 2] > 0.0]
+    points = np.array([0.1, 0.2, 0.6]) + 0.04 * dirs + rng.normal(0, 5e-4, size=dirs.shape)
+    (plain,) = fit_spheres(points, shape_model="sphere", shape_error_fraction=0.0)
+    (shaped,) = fit_spheres(points, shape_model="sphere")
+    assert shaped.diameter_m == plain.diameter_m
+    assert shaped.volume_ci95_m3 == plain.volume_ci95_m3
+    half_plain = 0.5 * (plain.diameter_ci95_m[1] - plain.diameter_ci95_m[0])
+    half_shaped = 0.5 * (shaped.diameter_ci95_m[1] - shaped.diameter_ci95_m[0])
+    q = half_plain / (2.0 * np.sqrt(plain.covariance[3, 3]))  # the t quantile used
+    expected = q * np.hypot(2.0 * np.sqrt(plain.covariance[3, 3]), 0.0225 * plain.diameter_m)
+    assert half_shaped == pytest.approx(expected, rel=1e-9)

@@ -517,7 +517,8 @@ class Sphere:
         """Equatorial diameter in metres as a caliper reads it (``2 r`` or ``2 a``)."""
     @property
     def diameter_ci95_m(self) -> tuple[float, float]:
-        """95 % interval ``(low, high)`` of the diameter, in metres."""
+        """95 % interval ``(low, high)`` of the caliper diameter, in metres: the model's
+        uncertainty and the shape error (``shape_error_fraction`` of :func:`fit_spheres`)."""
     @property
     def volume_m3(self) -> float:
         """Volume in m³ (``4/3 pi r³`` or ``4/3 pi a² b``)."""
@@ -557,6 +558,7 @@ def fit_spheres(
     min_inliers: int | None = ...,
     max_spheres: int | None = None,
     model_error_m: float | None = ...,
+    shape_error_fraction: float | None = ...,
     shape_model: Literal["auto", "sphere"] | None = ...,
     seed: int | None = ...,
 ) -> list[Sphere]:
@@ -597,6 +599,14 @@ def fit_spheres(
         Size of a uniform bias of the observed surface along its normals (voxel-mean and depth
         bias) in metres, ``>= 0``: the residuals cannot show it, so its square is added to the
         radius's variance in each estimate's covariance. Default ``0.0003``.
+    shape_error_fraction
+        Relative shape error of the caliper diameter, in ``[0, 1)``: the standard deviation of
+        ``(caliper diameter - model diameter) / model diameter`` that no fit can show (a caliper
+        reads the widest chord of a lopsided, conic fruit; the model an average radius). It
+        widens the diameter interval, ``sigma_D² = (2 sigma_r)² + (k D)²``, not the volume's or
+        the covariance. Default ``0.0225``: empirical, fitted on ``suite:orchard-wide`` (disjoint
+        from ``suite:orchard``, where the calibration is reported); ``0`` for the model's own
+        interval.
     shape_model
         ``"auto"`` (default): the size comes from an oblate spheroid refined from the sphere when
         the inliers cover at least 40 % of its surface and the flattening is significant, else

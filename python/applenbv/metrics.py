@@ -63,6 +63,7 @@ __all__ = [
     "MEAN_FIELDS",
     "METRIC_DEFINITIONS",
     "OBSERVABLE_MIN_SURFACE",
+    "Z95",
     "AppleMetrics",
     "ControlReference",
     "EpisodeMetrics",
@@ -74,6 +75,7 @@ __all__ = [
     "format_rate",
     "match_apples",
     "mean_metrics",
+    "standardised_error",
     "surface_coverage",
 ]
 
@@ -116,6 +118,17 @@ METRIC_DEFINITIONS: dict[str, str] = {
     "diameter_error_mm_abs": "absolute value of diameter_error_mm, mm (its mean is the MAE)",
     "diameter_in_ci95": "whether the true caliper diameter lies inside the estimate's 95 % "
     "diameter interval (its mean is the interval's coverage; null when missed or no interval)",
+    "diameter_ci95_low_m": "lower end of the estimate's 95 % diameter interval, m (null when "
+    "missed or no interval)",
+    "diameter_ci95_high_m": "upper end of the estimate's 95 % diameter interval, m",
+    "diameter_z": "standardised diameter error: (estimated - true caliper diameter) / sigma, with "
+    "sigma the 95 % interval's half-width on the side of the truth divided by 1.96; "
+    "|z| <= 1.96 exactly when the truth is inside the 95 % interval, and |z| <= z_p when it is "
+    "inside that interval scaled to nominal level p (see applenbv.experiment.calibration)",
+    "volume_in_ci95": "whether the true volume lies inside the estimate's 95 % volume interval",
+    "volume_ci95_low_m3": "lower end of the estimate's 95 % volume interval, m³",
+    "volume_ci95_high_m3": "upper end of the estimate's 95 % volume interval, m³",
+    "volume_z": "standardised volume error, as diameter_z",
     "volume_error_pct": "100 * (estimated volume / true volume - 1), signed, %",
     "volume_error_pct_abs": "absolute value of volume_error_pct, %",
     "n_points": "occupied voxels attributed to the apple: the nearest true surface sample of "
@@ -370,6 +383,16 @@ class AppleMetrics:
     diameter_in_ci95 : bool or None
         Whether the true caliper diameter lies inside the estimate's 95 % diameter interval
         (``None`` when missed or the estimate has no interval).
+    diameter_ci95_low_m, diameter_ci95_high_m : float or None
+        The matched estimate's 95 % diameter interval (m).
+    diameter_z : float or None
+        Standardised diameter error (see :func:`standardised_error`).
+    volume_in_ci95 : bool or None
+        Whether the true volume lies inside the estimate's 95 % volume interval.
+    volume_ci95_low_m3, volume_ci95_high_m3 : float or None
+        The matched estimate's 95 % volume interval (m³).
+    volume_z : float or None
+        Standardised volume error (see :func:`standardised_error`).
     n_points : int
         Occupied voxels attributed to this apple in the episode's map.
     n_points_control : int or None
@@ -389,6 +412,13 @@ class AppleMetrics:
     diameter_error_mm: float | None
     diameter_error_mm_abs: float | None
     diameter_in_ci95: bool | None
+    diameter_ci95_low_m: float | None
+    diameter_ci95_high_m: float | None
+    diameter_z: float | None
+    volume_in_ci95: bool | None
+    volume_ci95_low_m3: float | None
+    volume_ci95_high_m3: float | None
+    volume_z: float | None
     volume_error_pct: float | None
     volume_error_pct_abs: float | None
     n_points: int
@@ -484,6 +514,7 @@ def evaluate(
     control: ControlReference | None = None,
     gate_m: float = MATCH_GATE_M,
     estimated_diameter_ci_m: npt.ArrayLike | None = None,
+    estimated_volume_ci_m3: npt.ArrayLike | None = None,
 ) -> EpisodeMetrics:
     """Compute every ground-truth metric of an episode.
 
@@ -503,6 +534,9 @@ def evaluate(
     estimated_diameter_ci_m : array_like, optional
         ``(E, 2)`` 95 % diameter interval (low, high) of each estimate (m; NaN where an
         estimate has none); without it ``diameter_in_ci95`` is ``None``.
+    estimated_volume_ci_m3 : array_like, optional
+        ``(E, 2)`` 95 % volume interval of each estimate (m³; NaN where none); without it
+        ``volume_in_ci95`` is ``None``.
 
     Returns
     -------
@@ -522,15 +556,8 @@ def evaluate(
             f"estimated_diameters_m and estimated_volumes_m3 need {len(est_c)} values each, "
             f"got {len(est_d)} and {len(est_v)}"
         )
-    est_ci = (
-        np.full((len(est_c), 2), np.nan)
-        if estimated_diameter_ci_m is None
-        else np.asarray(estimated_diameter_ci_m, dtype=np.float64).reshape(-1, 2)
-    )
-    if len(est_ci) != len(est_c):
-        raise ValueError(
-            f"estimated_diameter_ci_m needs {len(est_c)} (low, high) rows, got {len(est_ci)}"
-        )
+    est_ci = _intervals(estimated_diameter_ci_m, len(est_c), "estimated_diameter_ci_m")
+    est_vci = _intervals(estimated_volume_ci_m3, len(est_c), "estimated_volume_ci_m3")
     control_surface: list[float] | None = None
     if control is not None:
         if control.voxel_size_m != snapshot.voxel_size_m:
@@ -552,7 +579,7 @@ def evaluate(
                 true_index=t,
                 estimate_index=est,
                 observable=None if seen is None else seen >= OBSERVABLE_MIN_SURFACE,
-                **_errors(apple, est, est_c, est_d, est_v, est_ci),
+                **_errors(apple, est, est_c, est_d, est_v, est_ci, est_vci),
                 n_points=len(keys),
                 **_coverage(keys, None if control is None else control.apple_keys[t]),
                 surface_coverage=surface_coverage(
@@ -623,6 +650,11 @@ class EstimateLike(Protocol):
         """95 % diameter interval (m), if any."""
         ...
 
+    @property
+    def volume_ci_m3(self) -> tuple[float, float] | None:
+        """95 % volume interval (m³), if any."""
+        ...
+
 
 def evaluate_estimates(
     estimates: Sequence[EstimateLike],
@@ -663,6 +695,10 @@ def evaluate_estimates(
             ],
             dtype=np.float64,
         ).reshape(-1, 2),
+        estimated_volume_ci_m3=np.array(
+            [e.volume_ci_m3 if e.volume_ci_m3 is not None else (np.nan, np.nan) for e in estimates],
+            dtype=np.float64,
+        ).reshape(-1, 2),
     )
 
 
@@ -681,6 +717,13 @@ class _Errors(TypedDict):
     diameter_error_mm: float | None
     diameter_error_mm_abs: float | None
     diameter_in_ci95: bool | None
+    diameter_ci95_low_m: float | None
+    diameter_ci95_high_m: float | None
+    diameter_z: float | None
+    volume_in_ci95: bool | None
+    volume_ci95_low_m3: float | None
+    volume_ci95_high_m3: float | None
+    volume_z: float | None
     volume_error_pct: float | None
     volume_error_pct_abs: float | None
 
@@ -691,6 +734,53 @@ class _Coverage(TypedDict):
     control_voxel_recall: float | None
 
 
+def _intervals(values: npt.ArrayLike | None, n: int, name: str) -> FloatArray:
+    """``(n, 2)`` interval rows (all NaN when ``values`` is ``None``)."""
+    if values is None:
+        return np.full((n, 2), np.nan)
+    out = np.asarray(values, dtype=np.float64).reshape(-1, 2)
+    if len(out) != n:
+        raise ValueError(f"{name} needs {n} (low, high) rows, got {len(out)}")
+    return out
+
+
+#: Two-sided 95 % quantile of the standard normal (the intervals' nominal level).
+Z95 = 1.959963984540054
+
+
+def standardised_error(estimate: float, truth: float, low: float, high: float) -> float | None:
+    """``(estimate - truth) / sigma``, ``sigma`` the 95 % interval's half-width on the truth's side
+    divided by :data:`Z95`.
+
+    The intervals need not be symmetric (the volume's is the radius's mapped through ``r³``), so
+    the side that faces the truth gives the scale: ``|z| <= 1.96`` exactly when the truth lies in
+    ``[low, high]``, and ``|z| <= z_p`` when it lies in the interval whose sides are scaled by
+    ``z_p / 1.96`` (the interval at nominal level ``p`` under a normal error).
+
+    Parameters
+    ----------
+    estimate, truth : float
+        The estimate and the true value.
+    low, high : float
+        The 95 % interval (``low <= estimate <= high``).
+
+    Returns
+    -------
+    float or None
+        ``None`` when the interval is not finite; ``±inf`` when the side facing the truth has
+        zero width and the truth is not the estimate.
+    """
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return None
+    error = estimate - truth
+    half = (high - estimate) if error < 0.0 else (estimate - low)
+    if error == 0.0:
+        return 0.0
+    if half <= 0.0:
+        return math.copysign(math.inf, error)
+    return error / (half / Z95)
+
+
 def _errors(
     apple: AppleTruth,
     est: int | None,
@@ -698,6 +788,7 @@ def _errors(
     est_d: FloatArray,
     est_v: FloatArray,
     est_ci: FloatArray,
+    est_vci: FloatArray,
 ) -> _Errors:
     """Centre, diameter and volume errors of a matched estimate (all ``None`` when missed)."""
     if est is None:
@@ -706,22 +797,34 @@ def _errors(
             "diameter_error_mm": None,
             "diameter_error_mm_abs": None,
             "diameter_in_ci95": None,
+            "diameter_ci95_low_m": None,
+            "diameter_ci95_high_m": None,
+            "diameter_z": None,
+            "volume_in_ci95": None,
+            "volume_ci95_low_m3": None,
+            "volume_ci95_high_m3": None,
+            "volume_z": None,
             "volume_error_pct": None,
             "volume_error_pct_abs": None,
         }
     volume_pct = 100.0 * (float(est_v[est]) / apple.volume_m3 - 1.0)
     diameter_mm = 1000.0 * (float(est_d[est]) - apple.caliper_diameter_m)
     low, high = (float(x) for x in est_ci[est])
-    in_ci = (
-        bool(low <= apple.caliper_diameter_m <= high)
-        if math.isfinite(low) and math.isfinite(high)
-        else None
-    )
+    v_low, v_high = (float(x) for x in est_vci[est])
+    finite = math.isfinite(low) and math.isfinite(high)
+    v_finite = math.isfinite(v_low) and math.isfinite(v_high)
     return {
         "center_error_mm": 1000.0 * float(np.linalg.norm(est_c[est] - apple.centroid)),
         "diameter_error_mm": diameter_mm,
         "diameter_error_mm_abs": abs(diameter_mm),
-        "diameter_in_ci95": in_ci,
+        "diameter_in_ci95": bool(low <= apple.caliper_diameter_m <= high) if finite else None,
+        "diameter_ci95_low_m": low if finite else None,
+        "diameter_ci95_high_m": high if finite else None,
+        "diameter_z": standardised_error(float(est_d[est]), apple.caliper_diameter_m, low, high),
+        "volume_in_ci95": bool(v_low <= apple.volume_m3 <= v_high) if v_finite else None,
+        "volume_ci95_low_m3": v_low if v_finite else None,
+        "volume_ci95_high_m3": v_high if v_finite else None,
+        "volume_z": standardised_error(float(est_v[est]), apple.volume_m3, v_low, v_high),
         "volume_error_pct": volume_pct,
         "volume_error_pct_abs": abs(volume_pct),
     }

@@ -157,6 +157,15 @@ pub struct FitParams {
     /// millimetre that flying pixels and voxel averaging leave on a simulated D435, plus margin).
     /// Must be finite and ≥ 0.
     pub model_error_m: f64,
+    /// Relative size of the **shape error of the caliper diameter**: the standard deviation of
+    /// `(caliper diameter − model diameter) / model diameter` that no fit to the surface can
+    /// show (see the `size` module docs: a caliper reads the widest chord of a lopsided, conic,
+    /// dimpled fruit, a sphere or spheroid an average radius). It widens the diameter interval
+    /// only (the volume is an integral over the surface, which the model's mean radius
+    /// follows). Default `0.0225`, an empirical constant fitted on `suite:orchard-wide` (scenes
+    /// disjoint from `suite:orchard`, where it is reported; see `size`). Must be finite and
+    /// in `[0, 1)`.
+    pub shape_error_fraction: f64,
     /// Which models may give the size: [`ShapeChoice::Auto`] (default: the spheroid where the
     /// surface is covered well enough, else the sphere) or [`ShapeChoice::Sphere`].
     pub shape: ShapeChoice,
@@ -171,6 +180,7 @@ impl Default for FitParams {
             max_spheres: None,
             max_hypotheses_per_round: 256,
             model_error_m: 0.0003,
+            shape_error_fraction: 0.0225,
             shape: ShapeChoice::Auto,
         }
     }
@@ -211,6 +221,17 @@ impl FitParams {
             return Err(NbvError::invalid(
                 "model_error_m",
                 format!("must be a finite number >= 0, got {}", self.model_error_m),
+            ));
+        }
+        if !(self.shape_error_fraction.is_finite()
+            && (0.0..1.0).contains(&self.shape_error_fraction))
+        {
+            return Err(NbvError::invalid(
+                "shape_error_fraction",
+                format!(
+                    "must be a finite number in [0, 1), got {}",
+                    self.shape_error_fraction
+                ),
             ));
         }
         if self.max_hypotheses_per_round == 0 {
@@ -345,13 +366,17 @@ fn describe(grid: &grid::Grid, s: &fitter::Refined, params: &FitParams) -> Spher
             s.radius,
             s.scale_m,
             params.model_error_m,
+            params.shape_error_fraction,
             &covariance,
             coverage,
         ),
     };
     let (spheroid, size) = match spheroid {
         Some((spheroid, size)) => (Some(spheroid), size),
-        None => (None, size::sphere_size(s.radius, &covariance, nu)),
+        None => (
+            None,
+            size::sphere_size(s.radius, &covariance, nu, params.shape_error_fraction),
+        ),
     };
     Sphere {
         center: s.center,
@@ -568,7 +593,7 @@ mod tests {
             covariance: Matrix4::zeros(),
             coverage: 0.5,
             spheroid: None,
-            size: size::sphere_size(1.0, &Matrix4::zeros(), 10.0),
+            size: size::sphere_size(1.0, &Matrix4::zeros(), 10.0, 0.0),
         };
         assert_eq!(
             sphere_labels(std::slice::from_ref(&s), 5).unwrap(),

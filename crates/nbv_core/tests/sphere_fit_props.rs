@@ -1056,11 +1056,16 @@ fn noisy_cap(
 /// unbiased caps overall and 85 % in every cell (measured 0.980 overall, the hardest cell, 30° at
 /// σ 2 mm and 1 cm spacing, 0.942), and for 90–98 % of caps whose whole surface carries the
 /// uniform bias the model assumes (drawn from N(0, `model_error_m`²) along the normal; measured
-/// 0.966).
+/// 0.966). The shape term is off (exact spheres); with it the intervals only widen
+/// (`caliper_shape_error_only_widens_the_diameter_interval`).
 #[test]
 fn diameter_intervals_are_calibrated_on_synthetic_caps() {
+    // Exact spheres have no caliper shape error (their caliper diameter is 2 r): the model's own
+    // interval is what is checked here (`shape_error_fraction` 0; its default is fitted on
+    // orchard fruit, see the `size` module docs).
     let params = FitParams {
         shape: ShapeChoice::Sphere,
+        shape_error_fraction: 0.0,
         ..FitParams::default()
     };
     // Unbiased caps: the per-cell property (the local terms hold on every kind of cap), and
@@ -1123,6 +1128,36 @@ fn cap_interval_coverage(params: &FitParams, biased: bool) -> (f64, Vec<(f64, f6
         }
     }
     (inside_all as f64 / found_all.max(1) as f64, cells)
+}
+
+/// The caliper shape error widens every diameter interval around the same estimate, to at least
+/// `κ D` on each side times the quantile, and leaves the volume interval alone.
+#[test]
+fn caliper_shape_error_only_widens_the_diameter_interval() {
+    for seed in 0..20u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 500);
+        let r = rng.gen_range(0.03..0.05);
+        let c = Point3::new(0.1, 0.2, 0.6);
+        let pts = noisy_cap(&mut rng, c, r, 1.2, 300, 0.001);
+        let plain = FitParams {
+            shape_error_fraction: 0.0,
+            ..FitParams::default()
+        };
+        let shaped = FitParams::default();
+        let a = fit_spheres(&pts, &plain, seed).unwrap();
+        let b = fit_spheres(&pts, &shaped, seed).unwrap();
+        assert_eq!(a.len(), b.len());
+        for (a, b) in a.iter().zip(&b) {
+            assert_eq!(a.size.diameter_m.to_bits(), b.size.diameter_m.to_bits());
+            assert_eq!(a.size.volume_ci95_m3, b.size.volume_ci95_m3);
+            let (lo_a, hi_a) = a.size.diameter_ci95_m;
+            let (lo_b, hi_b) = b.size.diameter_ci95_m;
+            assert!(lo_b < lo_a && hi_b > hi_a, "{:?} vs {:?}", a.size, b.size);
+            let floor = 1.95 * shaped.shape_error_fraction * b.size.diameter_m;
+            assert!(hi_b - b.size.diameter_m >= floor, "{:?}", b.size);
+            assert!(b.size.diameter_m - lo_b >= floor, "{:?}", b.size);
+        }
+    }
 }
 
 /// An oblate apple (height / diameter 0.85–0.95, axis within 17° of vertical, r 3.5–4.5 cm) seen

@@ -55,7 +55,7 @@ def run_experiment(
     report: bool = True,
     stream: TextIO | None = None,
 ) -> ExperimentResult:
-    """Run (or resume) a sweep, then write its figures and ``report.html``.
+    """Run (or resume) a sweep, then write ``calibration.json``, its figures and ``report.html``.
 
     Parameters
     ----------
@@ -89,7 +89,7 @@ def run_experiment(
     """
     # Imported here, not above: a sweep loads PyBullet (which prints a banner on stderr), and the
     # grid (`applenbv.experiment.spec`) and the command-line parser must not.
-    from applenbv.experiment.report import write_report
+    from applenbv.experiment.report import write_report, write_sweep_calibration
     from applenbv.experiment.sweep import run_sweep
 
     sweep = run_sweep(
@@ -100,5 +100,6 @@ def run_experiment(
         command=command,
         stream=stream,
     )
+    write_sweep_calibration(out_dir)
     path = write_report(out_dir, seed=spec.seed) if report else None
     return ExperimentResult(sweep=sweep, report=path)

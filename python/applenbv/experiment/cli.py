@@ -26,7 +26,14 @@ from typing import Any
 import applenbv._argtypes as argtypes
 from applenbv._argtypes import UsageError
 from applenbv.experiment import run_experiment
-from applenbv.experiment.spec import ExperimentSpec, parse_floats, parse_ints, parse_scenes
+from applenbv.experiment.spec import (
+    DEFAULT_CONFIDENT_WIDTH_M,
+    STOP_RULES,
+    ExperimentSpec,
+    parse_floats,
+    parse_ints,
+    parse_scenes,
+)
 
 __all__ = ["CAMERA_PRESETS", "add_experiment_parser", "run_experiment_command", "spec_from_args"]
 
@@ -89,6 +96,20 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
         type=argtypes.positive_int,
         default=1,
         help="seeds per cell: seed..seed+R-1 (1)",
+    )
+    parser.add_argument(
+        "--stop",
+        choices=STOP_RULES,
+        default="planner",
+        help="stop rule of every episode: planner (default; max(views) moves unless the planner "
+        "stops) or confident (also stop once every detected apple's 95 %% diameter interval is "
+        "narrower than --confident-width-mm)",
+    )
+    parser.add_argument(
+        "--confident-width-mm",
+        type=argtypes.positive_float,
+        default=1000.0 * DEFAULT_CONFIDENT_WIDTH_M,
+        help="diameter-interval width of --stop confident, mm (default %(default)g)",
     )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
@@ -158,6 +179,8 @@ def spec_from_args(args: argparse.Namespace) -> ExperimentSpec:
         voxel_size_m=args.voxel_size,
         use_control=not args.no_control,
         cache_dir=args.cache_dir,
+        stop=args.stop,
+        confident_width_m=args.confident_width_mm / 1000.0,
     )
 
 

@@ -15,6 +15,10 @@ top as jittered points (seeded jitter), per planner and view count, one panel pe
 ``error_vs_density.png``          centre error, volume error and recall against leaf density at
                                   the largest view count (mean and 95% CI)
 ``selection_times.png``           distribution of the per-request selection time, per planner
+``calibration.png``               calibration of the per-apple diameter and volume intervals:
+                                  observed against nominal coverage at 50-99 %, per planner at
+                                  the largest view count, with 95 % Wilson bands
+                                  (:mod:`~applenbv.experiment.calibration`; needs ``apples.csv``)
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from applenbv.experiment.calibration import QUANTITIES, CalibrationCurve, calibration_curves
 from applenbv.experiment.stats import bootstrap_ci, curves, metric_info, planner_order, value
 
 __all__ = ["FigureInfo", "make_figures", "tukey_inliers"]
@@ -259,6 +264,31 @@ def _selection_figure(path: Path, view_rows: Rows) -> None:
     fig.savefig(os.fspath(path))
 
 
+def _calibration_figure(path: Path, curves: Sequence[CalibrationCurve]) -> None:
+    quantities = [q for q in QUANTITIES if any(c.quantity == q for c in curves)]
+    last = max(c.views for c in curves)
+    shown = [c for c in curves if c.views == last]
+    colors = _colors(planner_order(c.planner for c in shown))
+    fig = _figure(4.2 * len(quantities), 4.2)
+    axes = fig.subplots(1, len(quantities), squeeze=False)[0]
+    for ax, quantity in zip(axes, quantities, strict=True):
+        ax.plot([0, 1], [0, 1], color="#888", lw=1, ls="--", label="calibrated")
+        for c in shown:
+            if c.quantity != quantity:
+                continue
+            color = colors[c.planner]
+            ax.fill_between(c.levels, c.ci_low, c.ci_high, color=color, alpha=0.15, lw=0)
+            ax.plot(c.levels, c.observed, "o-", color=color, ms=4, label=f"{c.planner} (n={c.n})")
+        ax.set_xlim(0.45, 1.0)
+        ax.set_ylim(0.0, 1.02)
+        ax.set_xlabel("nominal coverage of the interval")
+        ax.set_ylabel("observed coverage of the truth")
+        ax.set_title(f"{quantity} intervals, {last} moves", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.savefig(os.fspath(path))
+
+
 def make_figures(
     out_dir: str | os.PathLike[str],
     trials: Rows,
@@ -266,6 +296,7 @@ def make_figures(
     view_rows: Rows,
     *,
     seed: int = 0,
+    apples: Rows = (),
 ) -> list[FigureInfo]:
     """Write every figure of a sweep into ``out_dir/figures`` (see the module docstring).
 
@@ -277,6 +308,8 @@ def make_figures(
         Rows of ``trials.csv``, ``curves.csv`` and ``views.csv``.
     seed : int
         Seed of the jitter and the bootstrap.
+    apples : sequence of mapping
+        Rows of ``apples.csv`` (the calibration figure; none: no such figure).
 
     Returns
     -------
@@ -357,5 +390,18 @@ def make_figures(
                 "Planner time per view request (reached or not), all runs.",
             ),
             view_rows,
+        )
+    calibration = calibration_curves(apples)
+    if calibration:
+        _calibration_figure(
+            add(
+                "calibration",
+                "Calibration of the intervals",
+                "Share of matched observable apples whose true caliper diameter (left) or volume "
+                "(right) lies inside the estimate's interval at each nominal level (the 95 % "
+                "interval scaled by z_p / 1.96), at the largest view count; shaded: 95 % Wilson "
+                "interval. On the diagonal: calibrated; below: over-confident.",
+            ),
+            calibration,
         )
     return out

@@ -4,8 +4,9 @@ Everything is inside the file (no network, no script): the figures and the scene
 ``data:image/png;base64`` images, the style is an inline ``<style>``. Sections: the command, the
 grid and the versions; the issue's targets (met or missed, by how much); the summary table
 (mean, median, 95% bootstrap CI per condition); the paired tests of ``nbv`` against each
-baseline; the figures; the scene thumbnails (the start-pose RGB image of each scene); failed
-trials; the definitions of the metrics.
+baseline; the calibration of the per-apple intervals (:mod:`~applenbv.experiment.calibration`);
+the figures; the scene thumbnails (the start-pose RGB image of each scene); failed trials; the
+definitions of the metrics.
 """
 
 from __future__ import annotations
@@ -18,6 +19,11 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from applenbv.experiment.calibration import (
+    CalibrationCurve,
+    calibration_curves,
+    write_calibration,
+)
 from applenbv.experiment.figures import FigureInfo, make_figures
 from applenbv.experiment.stats import (
     ConditionSummary,
@@ -37,7 +43,13 @@ from applenbv.experiment.tables import (
 )
 from applenbv.metrics import METRIC_DEFINITIONS
 
-__all__ = ["REPORT_METRICS", "build_report", "headline_rows", "write_report"]
+__all__ = [
+    "REPORT_METRICS",
+    "build_report",
+    "headline_rows",
+    "write_report",
+    "write_sweep_calibration",
+]
 
 Rows = Sequence[Mapping[str, str]]
 
@@ -219,6 +231,35 @@ def _targets_html(checks: Sequence[TargetCheck]) -> str:
     return _table(["target", "condition", "target value", "measured", "", "detail"], rows, 2)
 
 
+def _calibration_html(curves: Sequence[CalibrationCurve]) -> str:
+    if not curves:
+        return "<p>No matched apple with an interval.</p>"
+    levels = curves[0].levels
+    rows = [
+        [
+            _esc(c.quantity),
+            _esc(c.planner),
+            str(c.views),
+            str(c.n),
+            *(
+                f"{_num(o, '.2f')} [{_num(lo, '.2f')}, {_num(hi, '.2f')}]"
+                for o, lo, hi in zip(c.observed, c.ci_low, c.ci_high, strict=True)
+            ),
+            _num(c.median_abs_z, ".2f"),
+        ]
+        for c in curves
+    ]
+    header = [
+        "quantity",
+        "planner",
+        "views",
+        "apples",
+        *(f"{100 * p:g} %" for p in levels),
+        "median |z| (0.67)",
+    ]
+    return _table(header, rows, 2)
+
+
 def _failures_html(trials: Rows, controls: Rows) -> str:
     failed = [r for r in trials if r.get("status") == "error"]
     failed_controls = [r for r in controls if r.get("status") == "error"]
@@ -304,7 +345,7 @@ def build_report(
     """
 
     out = Path(out_dir)
-    figures = make_figures(out, trials, curve_rows, view_rows, seed=seed)
+    figures = make_figures(out, trials, curve_rows, view_rows, seed=seed, apples=apples)
     summaries = summarize(trials, REPORT_METRICS, seed=seed)
     tests = paired_tests(trials, REPORT_METRICS)
     checks = target_checks(trials, apples, seed=seed)
@@ -335,6 +376,13 @@ seed: the mean over that trial's apples). "undef." counts trials where the metri
 effect size: matched-pairs rank-biserial correlation of nbv - baseline (+1: nbv larger in every
 pair).</p>
 {_tests_html(tests)}
+<h2 id="calibration">Calibration of the per-apple intervals</h2>
+<p>Observed share of matched observable apples whose truth lies inside the estimate's interval
+scaled from 95 % to each nominal level (|z| &le; z<sub>p</sub>, z the standardised error of
+<code>apples.csv</code>), with its 95 % Wilson interval; calibrated intervals match the nominal
+level. The same numbers are in <code>calibration.json</code>; the plot is
+<a href="#fig-calibration">calibration.png</a>.</p>
+{_calibration_html(calibration_curves(apples))}
 <h2 id="figures">Figures</h2>
 {_figures_html(figures)}
 <h2 id="scenes">Scenes (start-pose RGB)</h2>
@@ -383,3 +431,22 @@ def write_report(out_dir: str | os.PathLike[str], *, seed: int = 0) -> Path:
     path = out / "report.html"
     path.write_text(document, encoding="utf-8")
     return path
+
+
+def write_sweep_calibration(out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``out_dir/calibration.json`` from the sweep's ``apples.csv``; return its path.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The output directory of :func:`applenbv.experiment.run_sweep`.
+
+    Returns
+    -------
+    Path
+        ``out_dir/calibration.json`` (no curves when ``apples.csv`` is missing).
+    """
+    out = Path(out_dir)
+    path = out / "apples.csv"
+    rows = read_rows(path, APPLE_COLUMNS) if path.is_file() else []
+    return write_calibration(out, rows)

@@ -330,6 +330,8 @@ def _execute(run: RunSpec, start: float) -> RunOutcome:
         voxel_size_m=run.voxel_size_m,
         keep_images=True,
         planner_config=planner_config_for(run.planner, run.views),
+        stop="confident" if run.stop == "confident" else "planner",
+        confident_width_m=run.confident_width_m,
     )
     recorder = PrefixRecorder()
     result = Episode(scene, run.planner, config=config).run(observer=recorder)

@@ -18,6 +18,15 @@ Scenes (``--scenes``, comma separated)
     ``generated:A-B``         ``generated:A`` ... ``generated:B`` (inclusive);
     ``path/to/scene.toml``    a scene file.
 
+Stop rule
+    Every run of a sweep uses one stop rule (:class:`applenbv.episode.EpisodeConfig`'s ``stop``):
+    ``"planner"`` (default; the episode runs ``max(views)`` moves unless the planner stops) or
+    ``"confident"`` (it also stops once every detected apple's 95 % diameter interval is
+    narrower than ``confident_width_m``). A confident stop ends the episode early: the trials of
+    the view counts after it repeat its final state and say ``stop_reason = confident``, and their
+    ``n_moves`` is the moves actually made. The rule is a setting of the sweep (a resumed sweep
+    must use the same), so comparing stop rules takes two output directories.
+
 Leaf density
     A generated scene ``generated:N`` under density ``d`` is
     ``generate_scene(N, leaf_density=d)`` (the apples do not depend on ``d``: the generator draws
@@ -35,7 +44,14 @@ from pathlib import Path
 
 from applenbv.planners import planner_names
 
+#: The stop rules of a sweep (see the module docstring).
+STOP_RULES: tuple[str, ...] = ("planner", "confident")
+#: Default diameter-interval width of the confident stop (m), as ``applenbv run``'s.
+DEFAULT_CONFIDENT_WIDTH_M = 0.003
+
 __all__ = [
+    "DEFAULT_CONFIDENT_WIDTH_M",
+    "STOP_RULES",
     "ExperimentSpec",
     "RunSpec",
     "TrialKey",
@@ -191,6 +207,10 @@ class RunSpec:
         Whether to compute the control reference (the coverage metrics need it).
     cache_dir : str or None
         Control cache directory (``None``: the default of :mod:`applenbv.control`).
+    stop : str
+        The episode's stop rule (``"planner"`` or ``"confident"``).
+    confident_width_m : float
+        Diameter-interval width of the confident stop (m).
     """
 
     planner: str
@@ -202,6 +222,8 @@ class RunSpec:
     voxel_size_m: float = 0.01
     use_control: bool = True
     cache_dir: str | None = None
+    stop: str = "planner"
+    confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M
 
     @property
     def max_views(self) -> int:
@@ -249,6 +271,11 @@ class ExperimentSpec:
         Compute the control references (default True; the coverage metrics need them).
     cache_dir : str or None
         Control cache directory (``None``: ``$APPLENBV_CACHE_DIR`` or ``~/.cache/applenbv``).
+    stop : str
+        Stop rule of every episode: ``"planner"`` (default) or ``"confident"`` (module docs).
+    confident_width_m : float
+        Diameter-interval width of the confident stop (m), finite and ``> 0``; default
+        :data:`DEFAULT_CONFIDENT_WIDTH_M`.
     """
 
     scenes: tuple[str, ...]
@@ -261,6 +288,8 @@ class ExperimentSpec:
     voxel_size_m: float = 0.01
     use_control: bool = True
     cache_dir: str | None = None
+    stop: str = "planner"
+    confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M
 
     def __post_init__(self) -> None:
         """Check the grid."""
@@ -291,6 +320,11 @@ class ExperimentSpec:
             raise ValueError(f"image_size: expected (width, height) >= 8, got {self.image_size}")
         if not (math.isfinite(self.voxel_size_m) and self.voxel_size_m > 0.0):
             raise ValueError(f"voxel_size_m: expected a positive number, got {self.voxel_size_m}")
+        if self.stop not in STOP_RULES:
+            raise ValueError(f"stop: expected one of {', '.join(STOP_RULES)}, got {self.stop!r}")
+        width = self.confident_width_m
+        if isinstance(width, bool) or not (math.isfinite(width) and width > 0.0):
+            raise ValueError(f"confident_width_m: expected a finite number > 0, got {width!r}")
         object.__setattr__(self, "views", tuple(sorted(set(self.views))))
         object.__setattr__(self, "leaf_densities", tuple(sorted(set(self.leaf_densities))))
 
@@ -331,6 +365,8 @@ class ExperimentSpec:
                 voxel_size_m=self.voxel_size_m,
                 use_control=self.use_control,
                 cache_dir=self.cache_dir,
+                stop=self.stop,
+                confident_width_m=self.confident_width_m,
             )
             for scene, density, seed in self.cells()
             for planner in self.planners
@@ -342,4 +378,6 @@ class ExperimentSpec:
             "image_size": None if self.image_size is None else list(self.image_size),
             "voxel_size_m": self.voxel_size_m,
             "use_control": self.use_control,
+            "stop": self.stop,
+            "confident_width_m": self.confident_width_m,
         }

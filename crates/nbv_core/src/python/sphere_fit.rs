@@ -226,7 +226,8 @@ fn usize_arg(obj: &Bound<'_, PyAny>, name: &'static str) -> PyResult<usize> {
 /// Find every sphere in a point cloud (number unknown, with outliers) by sequential RANSAC.
 ///
 /// Defaults: `radius_range_m=(0.025, 0.06)` m, `inlier_threshold_m=0.0025` m, `min_inliers=30`,
-/// `max_spheres=None` (no limit), `model_error_m=0.0003` m, `shape_model="auto"`, `seed=0`;
+/// `max_spheres=None` (no limit), `model_error_m=0.0003` m, `shape_error_fraction=0.0225`,
+/// `shape_model="auto"`, `seed=0`;
 /// `None` for any keyword means its default. Rows with NaN or infinite coordinates are an error.
 /// Returns a list of `Sphere` with disjoint inlier sets; the same points and seed give identical
 /// results. See the stub (`applenbv/_core.pyi`).
@@ -234,11 +235,12 @@ fn usize_arg(obj: &Bound<'_, PyAny>, name: &'static str) -> PyResult<usize> {
 #[pyo3(
     signature = (
         points, *, radius_range_m = None, inlier_threshold_m = None, min_inliers = None,
-        max_spheres = None, model_error_m = None, shape_model = None, seed = None
+        max_spheres = None, model_error_m = None, shape_error_fraction = None,
+        shape_model = None, seed = None
     ),
     text_signature = "(points, *, radius_range_m=(0.025, 0.06), inlier_threshold_m=0.0025, \
                       min_inliers=30, max_spheres=None, model_error_m=0.0003, \
-                      shape_model='auto', seed=0)"
+                      shape_error_fraction=0.0225, shape_model='auto', seed=0)"
 )]
 #[allow(clippy::too_many_arguments)] // one keyword per documented parameter
 fn fit_spheres(
@@ -249,6 +251,7 @@ fn fit_spheres(
     min_inliers: Option<&Bound<'_, PyAny>>,
     max_spheres: Option<&Bound<'_, PyAny>>,
     model_error_m: Option<&Bound<'_, PyAny>>,
+    shape_error_fraction: Option<&Bound<'_, PyAny>>,
     shape_model: Option<&Bound<'_, PyAny>>,
     seed: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<PySphere>> {
@@ -276,6 +279,9 @@ fn fit_spheres(
     }
     if let Some(d) = model_error_m.filter(|d| !d.is_none()) {
         params.model_error_m = arrays::scalar(d, "model_error_m")?;
+    }
+    if let Some(k) = shape_error_fraction.filter(|k| !k.is_none()) {
+        params.shape_error_fraction = arrays::scalar(k, "shape_error_fraction")?;
     }
     if let Some(m) = shape_model.filter(|m| !m.is_none()) {
         let name: String = m

@@ -28,6 +28,29 @@
 //! many times its size. The t quantile below covers the extra spread of a MAD scale from few
 //! points.
 //!
+//! **Shape error of the caliper diameter.** The covariance above is that of the model's
+//! parameters: how well the data fix the sphere's (or spheroid's) radius. A caliper does not
+//! read that radius: it reads the widest width of the fruit across its stem axis, one extreme
+//! chord of a lopsided, conic fruit with a stem cavity and a calyx basin, while a sphere fitted
+//! to its surface reports an average radius (between the polar and the equatorial one of an
+//! oblate fruit) and a spheroid an average equatorial radius. Their difference is a property of
+//! the individual fruit that no residual shows: it does not shrink with more points or more
+//! views. It is modelled as independent of the fit, proportional to the size (shape deviations
+//! scale with the fruit): `σ_D² = (2 σ_r)² + (κ D)²`, `κ` =
+//! [`super::FitParams::shape_error_fraction`]. The default `κ = 0.0225` is **empirical**: the
+//! value at which the 95 % diameter interval covers the mesh's caliper diameter for 95 % of the
+//! apples that `nbv` matched after 6 moves on `suite:orchard-wide` (generator seeds 2000–2029,
+//! disjoint from `suite:orchard`'s 1000–1029; 325 apples, 0.951; with the `auto` shape model;
+//! the fit's inputs re-fitted offline for κ from 0 to 0.04). It was not tuned on
+//! `suite:orchard`, where the calibration is reported. The diagnosis behind it
+//! (`suite:orchard`, `nbv`, 6 moves, κ = 0): the diameter interval had a median `σ_D` of
+//! 0.67 mm, nearly all of it the uniform bias term, while the errors against the caliper
+//! diameter had a standard deviation of 1.5 mm, about the same at every surface coverage
+//! (and 1.8 mm after 3 moves: the part more views remove is small), and the volume interval
+//! already covered the true volume for 89–96 % of apples (3 and 6 moves). So the volume interval carries no shape term. With it the intervals
+//! are wider than the errors near their centre (errors are heavy-tailed: at nominal 50 %
+//! about 65–70 % are covered) and calibrated in the tails (95–99 %).
+//!
 //! **Intervals.** Diameter `D = 2r` (or `2a`): `D ± t σ_D`, with `t` the 97.5 % quantile of
 //! Student's t with `0.37 (n − p)` degrees of freedom (the MAD's efficiency; 1.96 for large `n`). Volume: for the sphere the
 //! interval of `r` mapped through `4/3 π r³` (monotone, so exact for that interval); for the
@@ -279,17 +302,32 @@ pub(crate) fn sphere_covariance(
     (covariance, nu)
 }
 
-/// Size from the sphere and its covariance, with the t quantile for `nu` degrees of freedom.
-pub(crate) fn sphere_size(radius: f64, covariance: &Matrix4<f64>, nu: f64) -> Size {
+/// Standard deviation of the caliper diameter `d` (m) of a model whose diameter has standard
+/// deviation `sigma_d` (m): the model's own uncertainty and the shape error `κ d` (module docs),
+/// independent.
+pub(crate) fn caliper_sigma_m(d: f64, sigma_d: f64, shape_error_fraction: f64) -> f64 {
+    sigma_d.hypot(shape_error_fraction * d)
+}
+
+/// Size from the sphere and its covariance, with the t quantile for `nu` degrees of freedom and
+/// the caliper shape error `shape_error_fraction` on the diameter (module docs).
+pub(crate) fn sphere_size(
+    radius: f64,
+    covariance: &Matrix4<f64>,
+    nu: f64,
+    shape_error_fraction: f64,
+) -> Size {
     let sigma_r = covariance[(3, 3)].max(0.0).sqrt();
     let q = t95(nu);
     let r_lo = (radius - q * sigma_r).max(0.0);
     let r_hi = radius + q * sigma_r;
     let volume = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let d = 2.0 * radius;
+    let sigma_d = caliper_sigma_m(d, 2.0 * sigma_r, shape_error_fraction);
     Size {
         model: ShapeModel::Sphere,
-        diameter_m: 2.0 * radius,
-        diameter_ci95_m: (2.0 * r_lo, 2.0 * r_hi),
+        diameter_m: d,
+        diameter_ci95_m: ((d - q * sigma_d).max(0.0), d + q * sigma_d),
         volume_m3: volume(radius),
         volume_ci95_m3: (volume(r_lo), volume(r_hi)),
     }
@@ -532,12 +570,14 @@ fn quadrupole_axis(
 }
 
 /// The spheroid and its size when the rule in the module docs allows it, else `None`.
+#[allow(clippy::too_many_arguments)] // the fit, its scale, the sphere it starts from, two error sizes
 pub(crate) fn spheroid_size(
     points: &[Point3<f64>],
     center: &Point3<f64>,
     radius: f64,
     scale_m: f64,
     model_error_m: f64,
+    shape_error_fraction: f64,
     sphere_covariance: &Matrix4<f64>,
     coverage: f64,
 ) -> Option<(Spheroid, Size)> {
@@ -613,10 +653,11 @@ pub(crate) fn spheroid_size(
         polar_radius_m: b,
         covariance,
     };
+    let sigma_d = caliper_sigma_m(2.0 * a, 2.0 * sigma_a, shape_error_fraction);
     let size = Size {
         model: ShapeModel::Spheroid,
         diameter_m: 2.0 * a,
-        diameter_ci95_m: (2.0 * (a - q * sigma_a).max(0.0), 2.0 * (a + q * sigma_a)),
+        diameter_ci95_m: ((2.0 * a - q * sigma_d).max(0.0), 2.0 * a + q * sigma_d),
         volume_m3: volume,
         volume_ci95_m3: ((volume - q * sigma_v).max(0.0), volume + q * sigma_v),
     };
@@ -658,6 +699,21 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn shape_error_widens_the_diameter_interval_only() {
+        let cov = Matrix4::from_diagonal_element(1e-8); // sigma_r = 0.1 mm
+        let plain = sphere_size(0.04, &cov, 1e6, 0.0);
+        let shaped = sphere_size(0.04, &cov, 1e6, 0.015);
+        // Without the shape term: 2 r ± z 2 sigma_r.
+        assert!((plain.diameter_ci95_m.1 - 0.08 - Z95 * 2e-4).abs() < 1e-9);
+        // With it: sigma_D = hypot(2 sigma_r, kappa D) = hypot(0.2, 1.2) mm.
+        let sigma_d = 0.2e-3f64.hypot(0.015 * 0.08);
+        assert!((shaped.diameter_ci95_m.1 - 0.08 - Z95 * sigma_d).abs() < 1e-5 * sigma_d);
+        assert!((0.08 - shaped.diameter_ci95_m.0 - Z95 * sigma_d).abs() < 1e-5 * sigma_d);
+        assert_eq!(plain.volume_ci95_m3, shaped.volume_ci95_m3);
+        assert_eq!(plain.diameter_m.to_bits(), shaped.diameter_m.to_bits());
     }
 
     #[test]
@@ -725,7 +781,7 @@ mod tests {
         let c = truth.center + Vector3::new(0.001, 0.0, 0.0);
         let r = 0.038;
         let cov = Matrix4::from_diagonal_element(1e-6);
-        let (sph, size) = spheroid_size(&pts, &c, r, 1e-4, 0.0, &cov, 0.6).unwrap();
+        let (sph, size) = spheroid_size(&pts, &c, r, 1e-4, 0.0, 0.0, &cov, 0.6).unwrap();
         assert!((sph.equatorial_radius_m - 0.04).abs() < 1e-5, "{sph:?}");
         assert!((sph.polar_radius_m - 0.035).abs() < 1e-5, "{sph:?}");
         assert!(sph.axis.dot(&truth.axis).abs() > 0.9999);
@@ -734,7 +790,7 @@ mod tests {
         let v = 4.0 / 3.0 * std::f64::consts::PI * 0.04 * 0.04 * 0.035;
         assert!((size.volume_m3 - v).abs() < 1e-3 * v);
         // Too little coverage: no spheroid.
-        assert!(spheroid_size(&pts, &c, r, 1e-4, 0.0, &cov, 0.3).is_none());
+        assert!(spheroid_size(&pts, &c, r, 1e-4, 0.0, 0.0, &cov, 0.3).is_none());
     }
 
     #[test]
@@ -767,7 +823,7 @@ mod tests {
         }
         assert!(sigma(&half, 3e-4) >= 3e-4 * (1.0 - 1e-9));
         let (cov, nu) = sphere_covariance(&half, &c, 0.04, 1e-3, 3e-4);
-        let size = sphere_size(0.04, &cov, nu);
+        let size = sphere_size(0.04, &cov, nu, 0.0);
         assert!(size.diameter_ci95_m.0 < 0.08 && 0.08 < size.diameter_ci95_m.1);
         assert!(size.volume_ci95_m3.0 < size.volume_m3 && size.volume_m3 < size.volume_ci95_m3.1);
     }
