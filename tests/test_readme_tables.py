@@ -8,11 +8,16 @@ from pathlib import Path
 import pytest
 
 from applenbv.experiment.readme import (
+    STOP_RULE_COLUMN,
     densities_table,
+    entry_sources,
+    entry_trials,
     load_manifest,
     planners_table,
+    render_entry,
     render_readme,
     replace_tables,
+    stop_table,
 )
 from applenbv.experiment.tables import TRIAL_COLUMNS, format_value
 from experiment_synthetic import synthetic_sweep
@@ -96,6 +101,63 @@ def test_densities_table_has_one_row_per_density_and_planner_with_a_ci() -> None
         assert low <= mean <= high
 
 
+def test_stop_table_compares_each_stop_rule_with_the_planners_own_stop() -> None:
+    """Two nbv trials per rule: the confident rule's mean moves and how many fewer than the
+    planner stop's (5 of 8 -> 38 % fewer), the stop reasons counted, the errors averaged."""
+    trials = [
+        {**_trial("nbv", n_moves=8, diameter_error_mm_abs_mean=1.0, recall=1.0), "views": "8"},
+        {**_trial("nbv", n_moves=8, diameter_error_mm_abs_mean=1.2, recall=1.0), "views": "8"},
+        {**_trial("nbv", n_moves=4, diameter_error_mm_abs_mean=1.1, recall=1.0), "views": "8"},
+        {**_trial("nbv", n_moves=6, diameter_error_mm_abs_mean=1.3, recall=0.5), "views": "8"},
+    ]
+    for row, rule, reason in zip(
+        trials,
+        ["planner", "planner", "confident < 8.5 mm", "confident < 8.5 mm"],
+        ["max_views", "max_views", "confident", "confident"],
+        strict=True,
+    ):
+        row[STOP_RULE_COLUMN] = rule
+        row["stop_reason"] = reason
+    trials[3]["stop_reason"] = "max_views"
+    lines = stop_table(trials, 8).splitlines()
+    assert lines[0].startswith("| planner | stop rule | trials | moves (budget 8) | fewer moves")
+    assert lines[2] == (
+        "| `nbv` | planner | 2 | 8.00 | - | max_views 2 | 1.100 mm | - | - | - | 1.000 |"
+    )
+    assert lines[3] == (
+        "| `nbv` | confident < 8.5 mm | 2 | 5.00 | 38 % | confident 1, max_views 1 | 1.200 mm "
+        "| - | - | - | 0.750 |"
+    )
+
+
+def test_stop_entry_reads_one_sweep_per_subdirectory(tmp_path: Path) -> None:
+    """A stop entry renders from <directory>/*/trials.csv, each tagged with the stop rule of its
+    experiment.json; without any sweep it says which files to make."""
+    import json
+
+    from applenbv.experiment.readme import TableEntry
+    from applenbv.experiment.tables import write_rows
+
+    entry = TableEntry("s", ("applenbv experiment",), "stop", "stop", 8, "d")
+    with pytest.raises(FileNotFoundError, match=r"stop/\*/trials.csv is missing"):
+        render_entry(entry, tmp_path)
+    for name, settings, moves in (
+        ("fixed", {"stop": "planner"}, 8),
+        ("confident", {"stop": "confident", "confident_width_m": 0.0085}, 5),
+    ):
+        out = tmp_path / "stop" / name
+        out.mkdir(parents=True)
+        write_rows(
+            out / "trials.csv", [{**_trial("nbv", n_moves=moves), "views": "8"}], TRIAL_COLUMNS
+        )
+        (out / "experiment.json").write_text(json.dumps({"settings": settings}), "utf-8")
+    rows = entry_trials(entry, tmp_path)
+    assert sorted(r[STOP_RULE_COLUMN] for r in rows) == ["confident < 8.5 mm", "planner"]
+    block = render_entry(entry, tmp_path)
+    assert "| `nbv` | confident < 8.5 mm | 1 | 5.00 | 38 % |" in block
+    assert "2 trials, from `docs/results/stop/*/trials.csv`" in block
+
+
 def test_replace_tables_rewrites_only_the_marked_blocks() -> None:
     """Text outside the markers is kept byte for byte; a marker without results or without its
     closing marker is an error that says so."""
@@ -139,7 +201,11 @@ def test_every_command_of_the_manifest_is_an_applenbv_command_that_parses() -> N
         for command in entry.commands:
             args = parser.parse_args(shlex.split(command)[1:])
             assert args.command == "experiment"
-            assert Path(args.out) == Path("docs/results") / entry.directory
+            base = Path("docs/results") / entry.directory
+            if entry.table == "stop":  # one sweep per stop rule, in subdirectories
+                assert Path(args.out).parent == base
+            else:
+                assert Path(args.out) == base
 
 
 def test_readme_tables_equal_what_the_committed_files_give() -> None:
@@ -150,7 +216,7 @@ def test_readme_tables_equal_what_the_committed_files_give() -> None:
     committed = [
         e.name
         for e in load_manifest(RESULTS / "runs.toml")
-        if (RESULTS / e.directory / "trials.csv").is_file()
+        if any(p.is_file() for p in entry_sources(e, RESULTS))
     ]
     marked = re.findall(r"<!-- table:([A-Za-z0-9_-]+) -->", current)
     assert sorted(set(committed) - set(marked)) == []

@@ -17,12 +17,19 @@ Table kinds
                    collisions per 100 moves (over all trials), slowest selection (max);
     ``densities``  one row per (leaf density, planner) at ``views`` moves: control voxel recall
                    with its 95 % bootstrap CI (:func:`~applenbv.experiment.stats.summarize`,
-                   seed 0), recall, centre error, absolute volume error.
+                   seed 0), recall, centre error, absolute volume error;
+    ``stop``       one row per (planner, stop rule) at a budget of ``views`` moves, from one sweep
+                   per stop rule in the subdirectories of ``directory`` (their
+                   ``experiment.json`` names the rule): moves made (mean) and how many fewer
+                   than the planner's own stop at the same budget, how the episodes stopped,
+                   diameter MAE, signed diameter error, the 95 % diameter interval's coverage,
+                   absolute volume error, recall.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import shlex
@@ -37,13 +44,18 @@ from applenbv.experiment.stats import planner_order, summarize, value
 from applenbv.experiment.tables import TRIAL_COLUMNS, read_rows
 
 __all__ = [
+    "STOP_RULE_COLUMN",
     "TableEntry",
+    "entry_sources",
+    "entry_trials",
     "load_manifest",
     "main",
     "render_entry",
     "render_readme",
     "replace_tables",
     "run_entry",
+    "stop_label",
+    "stop_table",
 ]
 
 Rows = Sequence[Mapping[str, str]]
@@ -68,7 +80,7 @@ class TableEntry:
     directory : str
         Where they write, relative to the results directory.
     table : str
-        The table kind (``planners`` or ``densities``).
+        The table kind (``planners``, ``densities`` or ``stop``).
     views : int
         The move count the table reports.
     description : str
@@ -236,11 +248,113 @@ def densities_table(trials: Rows, views: int) -> str:
     return _markdown(header, out)
 
 
+#: Column that :func:`entry_trials` adds to the rows of a ``stop`` entry: the sweep's stop rule.
+STOP_RULE_COLUMN = "stop_rule"
+
+
+def stop_label(settings: Mapping[str, object]) -> str:
+    """``"planner"`` or ``"confident < W mm"`` from a sweep's ``experiment.json`` settings."""
+    rule = str(settings.get("stop", "planner"))
+    if rule != "confident":
+        return rule
+    width = settings.get("confident_width_m")
+    width_mm = 1000.0 * float(width) if isinstance(width, int | float) else math.nan
+    return f"confident < {width_mm:g} mm"
+
+
+def stop_table(trials: Rows, views: int) -> str:
+    """The ``stop`` table (see the module docstring) of ``trials.csv`` rows tagged with
+    :data:`STOP_RULE_COLUMN`."""
+    rows = _ok_at(trials, views)
+    out = []
+    for planner in planner_order(r["planner"] for r in rows):
+        mine = [r for r in rows if r["planner"] == planner]
+        rules = sorted({r[STOP_RULE_COLUMN] for r in mine}, key=lambda x: (x != "planner", x))
+        fixed = _mean([r for r in mine if r[STOP_RULE_COLUMN] == "planner"], "n_moves")
+        for rule in rules:
+            these = [r for r in mine if r[STOP_RULE_COLUMN] == rule]
+            moves = _mean(these, "n_moves")
+            reasons = sorted({r["stop_reason"] for r in these})
+            counts = ", ".join(
+                f"{reason} {sum(1 for r in these if r['stop_reason'] == reason)}"
+                for reason in reasons
+            )
+            saved = 100.0 * (1.0 - moves / fixed) if fixed > 0 else math.nan
+            out.append(
+                [
+                    f"`{planner}`",
+                    rule,
+                    str(len(these)),
+                    _fmt(moves, ".2f"),
+                    "-" if rule == "planner" else _fmt(saved, ".0f", " %"),
+                    counts,
+                    _fmt(_mean(these, "diameter_error_mm_abs_mean"), ".3f", " mm"),
+                    _fmt(_mean(these, "diameter_error_mm_mean"), "+.3f", " mm"),
+                    _fmt(_mean(these, "diameter_in_ci95_mean"), ".2f"),
+                    _fmt(_mean(these, "volume_error_pct_abs_mean"), ".2f", " %"),
+                    _fmt(_mean(these, "recall"), ".3f"),
+                ]
+            )
+    header = (
+        "planner",
+        "stop rule",
+        "trials",
+        f"moves (budget {views})",
+        "fewer moves",
+        "stopped by",
+        "diameter MAE",
+        "diameter error",
+        "95 % interval coverage",
+        "abs volume error",
+        "recall",
+    )
+    return _markdown(header, out)
+
+
 #: Table kind -> renderer of ``trials.csv`` rows at a view count.
 RENDERERS: dict[str, Callable[[Rows, int], str]] = {
     "planners": planners_table,
     "densities": densities_table,
+    "stop": stop_table,
 }
+
+
+def entry_sources(entry: TableEntry, results: Path) -> list[Path]:
+    """The ``trials.csv`` files an entry reads: ``<directory>/trials.csv``, or for a ``stop``
+    entry every ``<directory>/*/trials.csv`` (one sweep per stop rule), sorted."""
+    base = results / entry.directory
+    if entry.table == "stop":
+        return sorted(base.glob("*/trials.csv"))
+    return [base / "trials.csv"]
+
+
+def entry_trials(entry: TableEntry, results: Path) -> list[dict[str, str]]:
+    """The ``trials.csv`` rows of an entry (a ``stop`` entry's tagged with their sweep's stop
+    rule in :data:`STOP_RULE_COLUMN`).
+
+    Raises
+    ------
+    FileNotFoundError
+        If a file is missing (run ``make results``).
+    """
+    sources = entry_sources(entry, results)
+    missing = [p for p in sources if not p.is_file()] or (
+        [] if sources else [results / entry.directory / "*" / "trials.csv"]
+    )
+    if missing:
+        raise FileNotFoundError(
+            f"{missing[0]} is missing: run `make results` (entry [{entry.name}])"
+        )
+    rows: list[dict[str, str]] = []
+    for path in sources:
+        trials = read_rows(path, TRIAL_COLUMNS)
+        if entry.table == "stop":
+            manifest = path.parent / "experiment.json"
+            info = json.loads(manifest.read_text("utf-8")) if manifest.is_file() else {}
+            label = stop_label(info.get("settings") or {})
+            trials = [{**r, STOP_RULE_COLUMN: label} for r in trials]
+        rows.extend(trials)
+    return rows
 
 
 def render_entry(entry: TableEntry, results: Path) -> str:
@@ -251,13 +365,12 @@ def render_entry(entry: TableEntry, results: Path) -> str:
     FileNotFoundError
         If the entry's ``trials.csv`` is missing (run ``make results``).
     """
-    path = results / entry.directory / "trials.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing: run `make results` (entry [{entry.name}])")
-    trials = read_rows(path, TRIAL_COLUMNS)
+    trials = entry_trials(entry, results)
     table = RENDERERS[entry.table](trials, entry.views)
     n = len(_ok_at(trials, entry.views))
-    shown = f"{RESULTS.as_posix()}/{entry.directory}/trials.csv"
+    shown = f"{RESULTS.as_posix()}/{entry.directory}/" + (
+        "*/trials.csv" if entry.table == "stop" else "trials.csv"
+    )
     source = (
         f"{entry.description}. {n} trials, from `{shown}`; the commands are "
         f"`[{entry.name}]` in `{RESULTS.as_posix()}/runs.toml` (`make results`)."
