@@ -269,3 +269,37 @@ def test_ray_gives_the_same_rows_as_the_process_pool(
         pool_rows = _comparable(read_rows(out / name, columns))
         ray_rows = _comparable(read_rows(tmp_path / "ray" / name, columns))
         assert ray_rows == pool_rows, name
+
+
+def test_confident_stop_reaches_the_episodes_and_calibration_is_written(tmp_path: Path) -> None:
+    """--stop confident with a width every interval is under (1 m) ends each episode at the
+    start scan: every trial says stop_reason confident with 0 moves, the settings record the
+    rule, and calibration.json holds the diameter and volume curves of the detected apples."""
+    import json
+
+    out = tmp_path / "out"
+    spec = _spec(
+        tmp_path / "cache",
+        scenes=("generated:0",),
+        planners=("nbv",),
+        views=(1, 2),
+        use_control=False,
+        stop="confident",
+        confident_width_m=1.0,
+    )
+    result = run_experiment(spec, out, workers=1, report=False, stream=io.StringIO())
+    assert result.sweep.n_failed == 0
+    trials = read_rows(out / "trials.csv", TRIAL_COLUMNS)
+    assert [(r["stop_reason"], r["n_moves"]) for r in trials] == [("confident", "0")] * 2
+    manifest = json.loads((out / "experiment.json").read_text("utf-8"))
+    assert manifest["settings"]["stop"] == "confident"
+    calibration = json.loads((out / "calibration.json").read_text("utf-8"))
+    quantities = {(c["quantity"], c["views"]) for c in calibration["curves"]}
+    assert quantities == {("diameter", 1), ("diameter", 2), ("volume", 1), ("volume", 2)}
+    apples = read_rows(out / "apples.csv", APPLE_COLUMNS)
+    detected = [a for a in apples if a["detected"] == "1"]
+    assert detected
+    for a in detected:
+        low, high = float(a["diameter_ci95_low_m"]), float(a["diameter_ci95_high_m"])
+        assert low < high
+        assert (abs(float(a["diameter_z"])) <= 1.959963984540054) == (a["diameter_in_ci95"] == "1")
