@@ -142,7 +142,8 @@ def test_a_prefix_equals_the_shorter_episode(sweep: tuple[Path, Path], planner: 
 
 def test_views_csv_and_report(sweep: tuple[Path, Path]) -> None:
     """views.csv has the start scan and every request of each run; the report embeds all
-    figures and a thumbnail per scene, and records the command."""
+    figures (the calibration plot among them) and a thumbnail per scene, and records the
+    command."""
     out, _ = sweep
     views = read_rows(out / "views.csv", VIEW_COLUMNS)
     starts = [v for v in views if v["kind"] == "start"]
@@ -151,7 +152,10 @@ def test_views_csv_and_report(sweep: tuple[Path, Path]) -> None:
     thumbs = sorted(p.name for p in (out / "thumbnails").glob("*.png"))
     assert thumbs == ["generated_0_d0.png", "generated_1_d0.png"]
     text = (out / "report.html").read_text(encoding="utf-8")
-    assert text.count("data:image/png;base64,") == 7 + len(thumbs)
+    # 7 figures plus the calibration plot (matched apples have intervals), and the thumbnails.
+    assert text.count("data:image/png;base64,") == 8 + len(thumbs)
+    assert "id='fig-calibration'" in text
+    assert (out / "calibration.json").is_file()
     assert "pytest sweep" in text
 
 
