@@ -36,11 +36,14 @@ from applenbv._core import VoxelMap
 from applenbv.geometry import FloatArray, IntArray
 from applenbv.pipeline import DEFAULT_RADIUS_RANGE_M, AppleEstimate, Estimator
 from applenbv.planners.base import (
+    MotionSafetyConfig,
     Planner,
     PlannerConfig,
     PlannerContext,
     ViewRequest,
     make_planner,
+    motion_safety_of,
+    planner_config_type,
     planner_needs_ground_truth,
 )
 from applenbv.protocols import MoveLike, ScanLike, WorldLike
@@ -282,6 +285,17 @@ class Episode:
         world: WorldLike[Any] = World(self.scene, gui=self._gui, seed=self.config.seed)
         return world
 
+    @property
+    def motion_safety(self) -> MotionSafetyConfig:
+        """How the moves of this episode treat never-observed space: the ``safety`` of the
+        planner's config (:attr:`EpisodeConfig.planner_config`, else the registered type's
+        defaults); the defaults of :class:`MotionSafetyConfig` for a planner instance or a
+        config without one."""
+        config: object = self.config.planner_config
+        if config is None and isinstance(self._planner_spec, str):
+            config = planner_config_type(self._planner_spec)()
+        return motion_safety_of(config)
+
     def make_planner(self, world: WorldLike[Any]) -> Planner:
         """The planner of this episode, built with the world's start pose.
 
@@ -375,7 +389,9 @@ class _Runner:
                 return "planner"
             attempts += 1
             obstacles = (
-                self.estimator.perceived_obstacles()
+                self.estimator.perceived_obstacles(
+                    unknown_margin_m=self.episode.motion_safety.unknown_margin_m
+                )
                 if self.cfg.planning_world == "perceived"
                 else None
             )

@@ -29,6 +29,7 @@ import numpy.typing as npt
 from applenbv._core import LABEL_APPLE, LABEL_OTHER, Sphere, VoxelMap, bin_counts, fit_spheres
 from applenbv.geometry import FloatArray, IntArray
 from applenbv.planners.base import Planner, PlannerState, ViewRequest
+from applenbv.planners.safety import unknown_canopy_centers
 from applenbv.protocols import PerceivedObstacles, ScanLike
 
 __all__ = [
@@ -351,30 +352,41 @@ class Estimator:
             raise ValueError("this Estimator has no planner: pass planner= to ask for views")
         return self._planner.next_view(self.state(camera_position, camera_world_from_camera))
 
-    def perceived_obstacles(self, padding_m: float = OBSTACLE_PADDING_M) -> PerceivedObstacles:
+    def perceived_obstacles(
+        self, padding_m: float = OBSTACLE_PADDING_M, *, unknown_margin_m: float | None = None
+    ) -> PerceivedObstacles:
         """The obstacles the arm should plan its next move against: what was perceived.
 
         Parameters
         ----------
         padding_m : float
             Margin added to every fitted sphere's radius (m), default 2 cm (the seed's).
+        unknown_margin_m : float or None, keyword-only
+            With a margin (m, >= 0), the never-observed cells inside the canopy box (the box of
+            the occupied voxels grown by this margin on every side, see
+            :func:`unknown_canopy_centers`) are obstacles too, appended to the voxels after the
+            occupied ones (a cell the robot never saw may hold a branch). ``None`` (default):
+            the occupied voxels only.
 
         Returns
         -------
         PerceivedObstacles
-            Every occupied voxel of the map and every fitted sphere, padded.
+            Every occupied voxel of the map (then the unknown canopy cells) and every fitted
+            sphere, padded.
 
         Raises
         ------
         ValueError
-            If the padding is negative or not finite.
+            If the padding or the margin is negative or not finite.
         """
         if not (np.isfinite(padding_m) and padding_m >= 0.0):
             raise ValueError(f"padding_m must be a non-negative number, got {padding_m}")
+        voxels = np.asarray(self._map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
+        if unknown_margin_m is not None:
+            unknown = unknown_canopy_centers(self._map, unknown_margin_m)
+            voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
         return PerceivedObstacles(
-            voxel_centers_in_world=np.asarray(
-                self._map.occupied_centers(), dtype=np.float64
-            ).reshape(-1, 3),
+            voxel_centers_in_world=voxels,
             voxel_size_m=float(self._map.voxel_size_m),
             sphere_centers_in_world=np.array(
                 [s.center for s in self._spheres], dtype=np.float64

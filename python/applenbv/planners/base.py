@@ -40,6 +40,7 @@ from applenbv.protocols import SphereLike
 from applenbv.truth import GroundTruth
 
 __all__ = [
+    "MotionSafetyConfig",
     "Planner",
     "PlannerConfig",
     "PlannerContext",
@@ -48,6 +49,7 @@ __all__ = [
     "ViewRequest",
     "bin_view",
     "make_planner",
+    "motion_safety_of",
     "planner_config_type",
     "planner_names",
     "planner_needs_ground_truth",
@@ -97,6 +99,64 @@ class ReachConfig:
         p = np.asarray(position, dtype=np.float64)
         near = float(np.linalg.norm(p - self.shoulder_in_world(robot_base))) <= self.reach_m
         return near and float(p[2]) >= self.min_z_m
+
+
+@dataclass(frozen=True)
+class MotionSafetyConfig:
+    """What the arm treats as an obstacle when it plans a move to a planner's view.
+
+    The arm plans against what the robot perceived (the map's occupied voxels of any class, the
+    fitted spheres padded, the ground, itself). A depth camera sees only the front of a tree, so
+    most of the canopy is *never observed* and would count as free: the moves of every planner
+    then cut through unseen branches (on ``suite:orchard`` nearly every true contact was with a
+    branch the map held no voxel of, along the path and not at the goal). With
+    :attr:`unknown_is_obstacle` the never-observed cells inside the **canopy box** (the box of
+    the occupied voxels, grown by :attr:`canopy_margin_m` on every side) are obstacles too, so a
+    move goes through observed-free space near the tree (or around the box), and a view whose
+    camera or wrist would stand in unseen canopy is unreachable (the planner then gets it back
+    as unreachable and offers its next view). Cells the arm itself has swept on its executed
+    moves count as empty (see :func:`applenbv.world.robot.collision.swept_space`): whatever
+    stood there let the arm through.
+
+    Attributes
+    ----------
+    unknown_is_obstacle : bool
+        Treat never-observed cells inside the canopy box as obstacles, default True (False: the
+        previous rule, unknown space is free).
+    canopy_margin_m : float
+        Growth of the canopy box beyond the occupied voxels on every side (m), default 0.15:
+        unseen branches were touched up to 0.14 m from the nearest occupied voxel.
+    """
+
+    unknown_is_obstacle: bool = True
+    canopy_margin_m: float = 0.15
+
+    def __post_init__(self) -> None:
+        """Check the values."""
+        if not isinstance(self.unknown_is_obstacle, bool):
+            raise ValueError(
+                "MotionSafetyConfig.unknown_is_obstacle must be a bool, got "
+                f"{self.unknown_is_obstacle!r}"
+            )
+        margin = self.canopy_margin_m
+        if isinstance(margin, bool) or not math.isfinite(margin) or margin < 0.0:
+            raise ValueError(
+                f"MotionSafetyConfig.canopy_margin_m must be a finite distance >= 0 (m), "
+                f"got {margin!r}"
+            )
+
+    @property
+    def unknown_margin_m(self) -> float | None:
+        """The canopy margin when unknown cells are obstacles, else None (for
+        :meth:`applenbv.pipeline.Estimator.perceived_obstacles`)."""
+        return self.canopy_margin_m if self.unknown_is_obstacle else None
+
+
+def motion_safety_of(config: object) -> MotionSafetyConfig:
+    """The :class:`MotionSafetyConfig` of a planner config (its ``safety`` field), or the
+    defaults for a config without one (or ``None``)."""
+    safety = getattr(config, "safety", None)
+    return safety if isinstance(safety, MotionSafetyConfig) else MotionSafetyConfig()
 
 
 @dataclass(frozen=True)

@@ -14,14 +14,20 @@ import numpy as np
 
 from applenbv._core import Candidates, NbvPlanner, View
 from applenbv.planners.base import (
+    MotionSafetyConfig,
     PlannerContext,
     PlannerState,
     ReachConfig,
     ViewRequest,
     request_from_view,
 )
+from applenbv.planners.safety import view_in_unknown_canopy
 
-__all__ = ["CoreStrategyPlanner", "core_settings"]
+__all__ = ["MAX_CANOPY_REJECTIONS", "CoreStrategyPlanner", "core_settings"]
+
+#: Views in never-observed canopy space one :meth:`CoreStrategyPlanner.next_view` skips at most
+#: before it returns the next one anyway (the arm's motion planning then refuses it or not).
+MAX_CANOPY_REJECTIONS = 64
 
 
 def core_settings(
@@ -58,6 +64,12 @@ class CoreStrategyPlanner:
         ``"bins"``, ``"random"`` or ``"gain"``.
     settings : mapping
         Every other keyword of :class:`applenbv.NbvPlanner` (see :func:`core_settings`).
+    safety : MotionSafetyConfig, optional
+        With unknown space an obstacle (:attr:`MotionSafetyConfig.unknown_is_obstacle`), a view
+        whose camera or wrist lies in a never-observed cell of the canopy box
+        (:func:`~applenbv.planners.safety.view_in_unknown_canopy`) is not offered: the core marks
+        it visited and selects again, at most :data:`MAX_CANOPY_REJECTIONS` times per call.
+        Default: no such filter.
 
     Raises
     ------
@@ -65,10 +77,19 @@ class CoreStrategyPlanner:
         A setting out of range (the message names its keyword).
     """
 
-    def __init__(self, name: str, strategy: str, settings: Mapping[str, object]) -> None:
+    def __init__(
+        self,
+        name: str,
+        strategy: str,
+        settings: Mapping[str, object],
+        safety: MotionSafetyConfig | None = None,
+    ) -> None:
         self.name = name
         self._core = NbvPlanner(strategy, **settings)  # type: ignore[arg-type]
         self._issued: dict[int, tuple[ViewRequest, View]] = {}
+        self._canopy_margin_m = None if safety is None else safety.unknown_margin_m
+        self.n_canopy_rejections = 0
+        """Views skipped so far because their camera or wrist was in unseen canopy space."""
 
     @property
     def core(self) -> NbvPlanner:
@@ -93,7 +114,17 @@ class CoreStrategyPlanner:
         strategy takes what that scan's rays crossed without a return as empty.
         """
         self._core.add_scan_pose(state.camera_position, state.camera_world_from_camera)
-        view = self._core.next_view(state.voxel_map, state.points, list(state.spheres))
+        spheres = list(state.spheres)
+        view = self._core.next_view(state.voxel_map, state.points, spheres)
+        margin = self._canopy_margin_m
+        for _ in range(MAX_CANOPY_REJECTIONS if margin is not None else 0):
+            if view is None or not view_in_unknown_canopy(
+                state.voxel_map, view.position, view.world_from_camera, margin
+            ):
+                break
+            self._core.mark_visited(view)
+            self.n_canopy_rejections += 1
+            view = self._core.next_view(state.voxel_map, state.points, spheres)
         if view is None:
             return None
         request = request_from_view(view)

@@ -18,6 +18,7 @@ from typing import Any
 
 from applenbv._core import NbvPlanner
 from applenbv.planners.base import (
+    MotionSafetyConfig,
     Planner,
     PlannerConfig,
     PlannerContext,
@@ -78,6 +79,9 @@ class GainConfig(PlannerConfig):
         Largest gain grid, default 2**27.
     exploration_ray_stride : int
         The exploration term uses every n-th ray across and down, default 4.
+    safety : MotionSafetyConfig
+        What the arm's moves to this planner's views avoid besides the perceived obstacles
+        (default: never-observed cells of the canopy box, margin 0.15 m).
 
     Raises
     ------
@@ -107,15 +111,16 @@ class GainConfig(PlannerConfig):
     visited_distance_m: float = _DEFAULTS["visited_distance_m"]
     max_grid_cells: int = _DEFAULTS["max_grid_cells"]
     exploration_ray_stride: int = _DEFAULTS["exploration_ray_stride"]
+    safety: MotionSafetyConfig = field(default_factory=MotionSafetyConfig)
 
     def __post_init__(self) -> None:
         """Let the core check every value (it names the field of a bad one)."""
         NbvPlanner("gain", **self.strategy_settings())
 
     def strategy_settings(self) -> dict[str, Any]:
-        """The core keywords of the gain model (everything but the reach model)."""
+        """The core keywords of the gain model (everything but the reach and safety models)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        del out["reach"]
+        del out["reach"], out["safety"]
         return out
 
 
@@ -129,4 +134,4 @@ def gain_planner(context: PlannerContext, config: GainConfig) -> Planner:
         min_points_per_bin=config.min_points_per_bin,
     )
     settings.update(config.strategy_settings())
-    return CoreStrategyPlanner("nbv-gain", "gain", settings)
+    return CoreStrategyPlanner("nbv-gain", "gain", settings, config.safety)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from applenbv.planners.base import (
+    MotionSafetyConfig,
     Planner,
     PlannerConfig,
     PlannerContext,
@@ -33,11 +34,15 @@ class NbvConfig(PlannerConfig):
         the distance from the apple to the robot base (then clamped to reach).
     min_points_per_bin : int
         A bin with at least this many points is full, default 100 (the seed's).
+    safety : MotionSafetyConfig
+        What the arm's moves to this planner's views avoid besides the perceived obstacles
+        (default: never-observed cells of the canopy box, margin 0.15 m).
     """
 
     reach: ReachConfig = field(default_factory=ReachConfig)
     standoff_m: float | None = None
     min_points_per_bin: int = 100
+    safety: MotionSafetyConfig = field(default_factory=MotionSafetyConfig)
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -56,4 +61,4 @@ def nbv_planner(context: PlannerContext, config: NbvConfig) -> Planner:
         standoff_m=config.standoff_m,
         min_points_per_bin=config.min_points_per_bin,
     )
-    return CoreStrategyPlanner("nbv", "bins", settings)
+    return CoreStrategyPlanner("nbv", "bins", settings, config.safety)

@@ -19,6 +19,7 @@ import numpy as np
 
 from applenbv.geometry import FloatArray
 from applenbv.planners.base import (
+    MotionSafetyConfig,
     Planner,
     PlannerConfig,
     PlannerContext,
@@ -48,12 +49,16 @@ class RandomConfig(PlannerConfig):
     z_range_m : tuple of float
         Window of the random camera ``z`` (m, world), default (0.35, 0.95); also limited by the
         reach and the floor.
+    safety : MotionSafetyConfig
+        What the arm's moves to this planner's views avoid besides the perceived obstacles
+        (default: never-observed cells of the canopy box, margin 0.15 m).
     """
 
     reach: ReachConfig = field(default_factory=ReachConfig)
     moves: int = 3
     y_range_m: tuple[float, float] = (-0.35, 0.35)
     z_range_m: tuple[float, float] = (0.35, 0.95)
+    safety: MotionSafetyConfig = field(default_factory=MotionSafetyConfig)
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -115,4 +120,4 @@ def random_view_planner(context: PlannerContext, config: NbvConfig) -> Planner:
         standoff_m=config.standoff_m,
         min_points_per_bin=config.min_points_per_bin,
     )
-    return CoreStrategyPlanner("random-view", "random", settings)
+    return CoreStrategyPlanner("random-view", "random", settings, config.safety)

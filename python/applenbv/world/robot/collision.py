@@ -58,8 +58,10 @@ __all__ = [
     "CollisionChecker",
     "Contact",
     "PerceivedWorld",
+    "SweptSpace",
     "arm_model",
     "check_spheres",
+    "swept_space",
     "true_contact_checker",
 ]
 
@@ -394,6 +396,9 @@ class CollisionChecker:
             voxels = np.ascontiguousarray(voxel_centers, dtype=np.float64)
         self.voxel_centers: FloatArray = voxels
         """(N, 3) centres (m) of the voxel cubes, in the order of ``"voxel <i>"`` contacts."""
+        self.perceived_voxel_size_m: float | None = None
+        """The map's voxel size (m) for a checker of perception (:meth:`from_perception`), whose
+        planned paths are recorded in :func:`swept_space`; None for any other checker."""
         self.world = _core.CollisionWorld(
             ground_z_m=ground_z_m,
             sphere_centers=all_centres,
@@ -429,6 +434,7 @@ class CollisionChecker:
         voxel_padding_m: float = 0.0,
         self_filter_q: ArrayLike | None = None,
         self_collision: bool = True,
+        swept_is_free: bool = True,
     ) -> CollisionChecker:
         """The checker of what the robot perceived: map voxels, fitted spheres, ground, self.
 
@@ -456,12 +462,18 @@ class CollisionChecker:
             must not make the start of every motion "in collision". Default: keep all voxels.
         self_collision : bool
             Check the arm against itself; default True.
+        swept_is_free : bool, keyword-only
+            Drop the voxels in cells the arm has swept on the paths planned with a perceived
+            checker of this robot (:func:`swept_space`): the arm went through them, so nothing
+            rigid stands there. Default True. The returned checker records its own planned
+            paths (:func:`~applenbv.world.robot.motion.plan_motion` calls :meth:`record_path`).
 
         Returns
         -------
         CollisionChecker
             Sphere ``i`` of :attr:`spheres` is ``spheres[i]``; ``"voxel <i>"`` contacts name rows
-            of ``occupied_voxel_centers`` (after the self filter, rows of :attr:`voxel_centers`).
+            of :attr:`voxel_centers` (``occupied_voxel_centers`` less the swept and
+            self-filtered ones).
         """
         if not math.isfinite(voxel_padding_m) or voxel_padding_m < 0:
             raise ValueError(
@@ -490,7 +502,7 @@ class CollisionChecker:
         cube = size + 2.0 * voxel_padding_m
 
         def build(voxels: FloatArray) -> CollisionChecker:
-            return cls(
+            built = cls(
                 robot.client,
                 robot,
                 apples=pairs,
@@ -500,7 +512,11 @@ class CollisionChecker:
                 ground_z_m=ground_z_m,
                 self_collision=self_collision,
             )
+            built.perceived_voxel_size_m = size
+            return built
 
+        if swept_is_free and len(centres):
+            centres = np.ascontiguousarray(centres[~swept_space(robot).contains(centres, size)])
         checker = build(centres)
         if self_filter_q is not None and len(centres):
             touched = [
@@ -582,6 +598,25 @@ class CollisionChecker:
         ``max_distance_m``; negative values are penetration depths."""
         return float(self.core.clearance_m(q, max_distance_m=max_distance_m))
 
+    def record_path(self, path: ArrayLike, max_step_rad: float) -> int:
+        """Remember the voxel cells the arm sweeps on ``path`` as empty (:func:`swept_space`), for
+        a checker of perception; another checker records nothing.
+
+        Called by :func:`~applenbv.world.robot.motion.plan_motion` for every path it returns:
+        the arm is taken to execute what it planned. Returns the number of cells recorded.
+        """
+        if self.perceived_voxel_size_m is None or len(self.voxel_centers) == 0:
+            return 0
+        touched = [
+            i
+            for kind, i in self.core.touched_obstacles_on_path(path, max_step_rad)
+            if kind == "voxel"
+        ]
+        if not touched:
+            return 0
+        centres = self.voxel_centers[np.asarray(touched, dtype=np.int64)]
+        return swept_space(self.robot).add(centres, self.perceived_voxel_size_m)
+
     @contextmanager
     def holding_joints(self) -> Iterator[None]:
         """Kept for the interface of the PyBullet checker: the Rust checker never changes the
@@ -608,6 +643,9 @@ class PerceivedWorld:
         Ground height (m); default 0.
     voxel_padding_m : float
         Grows every voxel cube on each side (m); default 0.
+    swept_is_free : bool
+        Cells the arm has swept on earlier planned moves are empty (see
+        :meth:`CollisionChecker.from_perception`); default True.
     """
 
     occupied_voxel_centers: FloatArray
@@ -616,6 +654,7 @@ class PerceivedWorld:
     padding_m: float = 0.02
     ground_z_m: float | None = 0.0
     voxel_padding_m: float = 0.0
+    swept_is_free: bool = True
 
     def checker(self, robot: UR5e, q_now: ArrayLike | None = None) -> CollisionChecker:
         """The checker of this world for ``robot``.
@@ -632,7 +671,69 @@ class PerceivedWorld:
             self.ground_z_m,
             voxel_padding_m=self.voxel_padding_m,
             self_filter_q=q_now,
+            swept_is_free=self.swept_is_free,
         )
+
+
+_KEY_BITS = 21
+_KEY_MASK = (1 << _KEY_BITS) - 1
+
+
+def _packed_keys(centres: FloatArray, voxel_size_m: float) -> NDArray[np.int64]:
+    """One int64 per cell: the cell keys ``floor(centre / size)`` packed 21 bits per axis."""
+    keys = np.floor(np.asarray(centres, dtype=np.float64) / voxel_size_m).astype(np.int64)
+    keys &= _KEY_MASK
+    packed: NDArray[np.int64] = (
+        (keys[:, 0] << (2 * _KEY_BITS)) | (keys[:, 1] << _KEY_BITS) | keys[:, 2]
+    )
+    return packed
+
+
+class SweptSpace:
+    """The cells of the map (by voxel size) the arm has swept on its planned paths.
+
+    A robot knows where its own arm has been: a cell it passed through holds nothing rigid, so
+    the perceived collision world may drop it even where the map never observed it (which is
+    what lets the arm back out of the unseen canopy space it reached, see
+    :class:`applenbv.planners.base.MotionSafetyConfig`). One per robot (:func:`swept_space`).
+    """
+
+    def __init__(self) -> None:
+        self._keys: dict[float, NDArray[np.int64]] = {}
+
+    def add(self, centres: ArrayLike, voxel_size_m: float) -> int:
+        """Record the cells holding ``centres`` ``(N, 3)`` (m) at ``voxel_size_m``; returns how
+        many were new."""
+        packed = _packed_keys(
+            np.reshape(np.asarray(centres, dtype=np.float64), (-1, 3)), voxel_size_m
+        )
+        old = self._keys.get(voxel_size_m, np.zeros(0, dtype=np.int64))
+        new = np.union1d(old, packed)
+        self._keys[voxel_size_m] = new
+        return int(len(new) - len(old))
+
+    def contains(self, centres: ArrayLike, voxel_size_m: float) -> NDArray[np.bool_]:
+        """``(N,)`` whether the cell of each row of ``centres`` (m) was swept."""
+        points = np.reshape(np.asarray(centres, dtype=np.float64), (-1, 3))
+        known = self._keys.get(voxel_size_m)
+        if known is None or len(points) == 0:
+            return np.zeros(len(points), dtype=np.bool_)
+        return np.isin(_packed_keys(points, voxel_size_m), known)
+
+    def __len__(self) -> int:
+        """Cells recorded, over every voxel size."""
+        return sum(len(k) for k in self._keys.values())
+
+
+_SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()
+
+
+def swept_space(robot: UR5e) -> SweptSpace:
+    """The :class:`SweptSpace` of ``robot`` (created empty on first use, lives as long as it)."""
+    found = _SWEPT.get(robot)
+    if found is None:
+        found = _SWEPT[robot] = SweptSpace()
+    return found
 
 
 def true_contact_checker(

@@ -14,6 +14,11 @@ With the Rust :class:`~applenbv.world.robot.collision.CollisionChecker` the path
 the core (one call per path); any other :class:`~applenbv.world.robot.collision.CheckerLike`
 (the PyBullet reference) is queried configuration by configuration.
 
+A path returned with a checker of perception
+(:meth:`~applenbv.world.robot.collision.CollisionChecker.from_perception`) is taken to be executed:
+the cells the arm sweeps on it are recorded as empty
+(:func:`~applenbv.world.robot.collision.swept_space`).
+
 Failures are :class:`MotionResult` values with ``success=False`` and a reason, never exceptions.
 """
 
@@ -181,7 +186,10 @@ def plan_motion(
         return MotionResult(False, empty, reason, planner, checker.n_checks - checks0, _ms(t0))
 
     def done(path: FloatArray, planner: Planner) -> MotionResult:
-        return MotionResult(True, path, "ok", planner, checker.n_checks - checks0, _ms(t0))
+        result = MotionResult(True, path, "ok", planner, checker.n_checks - checks0, _ms(t0))
+        if isinstance(checker, CollisionChecker):
+            checker.record_path(path, max_step_rad)  # a perceived checker remembers swept cells
+        return result
 
     limits = robot.joint_limits_rad
     for name, q in (("q_from", a), ("q_to", b)):
