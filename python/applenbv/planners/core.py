@@ -116,15 +116,16 @@ class CoreStrategyPlanner:
         self._core.add_scan_pose(state.camera_position, state.camera_world_from_camera)
         spheres = list(state.spheres)
         view = self._core.next_view(state.voxel_map, state.points, spheres)
-        margin = self._canopy_margin_m
-        for _ in range(MAX_CANOPY_REJECTIONS if margin is not None else 0):
-            if view is None or not view_in_unknown_canopy(
-                state.voxel_map, view.position, view.world_from_camera, margin
-            ):
-                break
-            self._core.mark_visited(view)
-            self.n_canopy_rejections += 1
-            view = self._core.next_view(state.voxel_map, state.points, spheres)
+        margin, voxel_map = self._canopy_margin_m, state.voxel_map
+        if margin is not None and voxel_map is not None:
+            for _ in range(MAX_CANOPY_REJECTIONS):
+                if view is None or not view_in_unknown_canopy(
+                    voxel_map, view.position, view.world_from_camera, margin
+                ):
+                    break
+                self._core.mark_visited(view)
+                self.n_canopy_rejections += 1
+                view = self._core.next_view(voxel_map, state.points, spheres)
         if view is None:
             return None
         request = request_from_view(view)

@@ -58,6 +58,7 @@ __all__ = [
     "CollisionChecker",
     "Contact",
     "PerceivedWorld",
+    "SWEPT_STEP_RAD",
     "SweptSpace",
     "arm_model",
     "check_spheres",
@@ -463,9 +464,9 @@ class CollisionChecker:
         self_collision : bool
             Check the arm against itself; default True.
         swept_is_free : bool, keyword-only
-            Drop the voxels in cells the arm has swept on the paths planned with a perceived
-            checker of this robot (:func:`swept_space`): the arm went through them, so nothing
-            rigid stands there. Default True. The returned checker records its own planned
+            Drop the voxels the arm intersects anywhere on the paths planned with a perceived
+            checker of this robot (:func:`swept_space`, checked at :data:`SWEPT_STEP_RAD`): the
+            arm went through them, so nothing rigid stands there. Default True. The returned checker records its own planned
             paths (:func:`~applenbv.world.robot.motion.plan_motion` calls :meth:`record_path`).
 
         Returns
@@ -501,32 +502,40 @@ class CollisionChecker:
             raise ValueError(f"occupied_voxel_centers must have shape (N, 3), got {centres.shape}")
         cube = size + 2.0 * voxel_padding_m
 
-        def build(voxels: FloatArray) -> CollisionChecker:
+        def build(voxels: FloatArray, grow_m: float = 0.0) -> CollisionChecker:
             built = cls(
                 robot.client,
                 robot,
                 apples=pairs,
                 apple_padding_m=padding_m,
                 voxel_centers=voxels,
-                voxel_size_m=cube,
+                voxel_size_m=cube + 2.0 * grow_m,
                 ground_z_m=ground_z_m,
                 self_collision=self_collision,
             )
             built.perceived_voxel_size_m = size
             return built
 
-        if swept_is_free and len(centres):
-            centres = np.ascontiguousarray(centres[~swept_space(robot).contains(centres, size)])
-        checker = build(centres)
-        if self_filter_q is not None and len(centres):
-            touched = [
+        if not len(centres) or (self_filter_q is None and not swept_is_free):
+            return build(centres)
+        # the filters look with cubes grown by a hair, so that a voxel the arm grazes between
+        # two samples of a remembered path is dropped too (a retraced path is sampled elsewhere)
+        checker = build(centres, SWEPT_TOLERANCE_M)
+        drop: set[int] = set()
+        if swept_is_free:
+            for path in swept_space(robot).paths:
+                drop.update(
+                    i
+                    for kind, i in checker.core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
+                    if kind == "voxel"
+                )
+        if self_filter_q is not None:
+            drop.update(
                 i for kind, i in checker.core.touched_obstacles(self_filter_q) if kind == "voxel"
-            ]
-            if touched:
-                keep = np.ones(len(centres), dtype=bool)
-                keep[touched] = False
-                checker = build(np.ascontiguousarray(centres[keep]))
-        return checker
+            )
+        keep = np.ones(len(centres), dtype=bool)
+        keep[np.fromiter(drop, dtype=np.int64, count=len(drop))] = False
+        return build(np.ascontiguousarray(centres[keep]))
 
     @property
     def spheres(self) -> list[tuple[FloatArray, float]]:
@@ -598,24 +607,17 @@ class CollisionChecker:
         ``max_distance_m``; negative values are penetration depths."""
         return float(self.core.clearance_m(q, max_distance_m=max_distance_m))
 
-    def record_path(self, path: ArrayLike, max_step_rad: float) -> int:
-        """Remember the voxel cells the arm sweeps on ``path`` as empty (:func:`swept_space`), for
-        a checker of perception; another checker records nothing.
+    def record_path(self, path: ArrayLike) -> bool:
+        """Remember ``path`` ``(K, 6)`` (rad) in :func:`swept_space` as space the arm swept, for
+        a checker of perception; another checker records nothing. Returns whether it recorded.
 
         Called by :func:`~applenbv.world.robot.motion.plan_motion` for every path it returns:
-        the arm is taken to execute what it planned. Returns the number of cells recorded.
+        the arm is taken to execute what it planned.
         """
-        if self.perceived_voxel_size_m is None or len(self.voxel_centers) == 0:
-            return 0
-        touched = [
-            i
-            for kind, i in self.core.touched_obstacles_on_path(path, max_step_rad)
-            if kind == "voxel"
-        ]
-        if not touched:
-            return 0
-        centres = self.voxel_centers[np.asarray(touched, dtype=np.int64)]
-        return swept_space(self.robot).add(centres, self.perceived_voxel_size_m)
+        if self.perceived_voxel_size_m is None:
+            return False
+        swept_space(self.robot).add_path(path)
+        return True
 
     @contextmanager
     def holding_joints(self) -> Iterator[None]:
@@ -675,57 +677,44 @@ class PerceivedWorld:
         )
 
 
-_KEY_BITS = 21
-_KEY_MASK = (1 << _KEY_BITS) - 1
-
-
-def _packed_keys(centres: FloatArray, voxel_size_m: float) -> NDArray[np.int64]:
-    """One int64 per cell: the cell keys ``floor(centre / size)`` packed 21 bits per axis."""
-    keys = np.floor(np.asarray(centres, dtype=np.float64) / voxel_size_m).astype(np.int64)
-    keys &= _KEY_MASK
-    packed: NDArray[np.int64] = (
-        (keys[:, 0] << (2 * _KEY_BITS)) | (keys[:, 1] << _KEY_BITS) | keys[:, 2]
-    )
-    return packed
-
-
 class SweptSpace:
-    """The cells of the map (by voxel size) the arm has swept on its planned paths.
+    """The paths (joint waypoints) the arm has executed, as space known to be empty.
 
     A robot knows where its own arm has been: a cell it passed through holds nothing rigid, so
-    the perceived collision world may drop it even where the map never observed it (which is
-    what lets the arm back out of the unseen canopy space it reached, see
+    the perceived collision world drops the voxels the arm intersects anywhere on these paths,
+    even where the map never observed them (which is what lets the arm back out of space that
+    became unseen canopy when the canopy box grew, see
     :class:`applenbv.planners.base.MotionSafetyConfig`). One per robot (:func:`swept_space`).
     """
 
     def __init__(self) -> None:
-        self._keys: dict[float, NDArray[np.int64]] = {}
+        self._paths: list[FloatArray] = []
 
-    def add(self, centres: ArrayLike, voxel_size_m: float) -> int:
-        """Record the cells holding ``centres`` ``(N, 3)`` (m) at ``voxel_size_m``; returns how
-        many were new."""
-        packed = _packed_keys(
-            np.reshape(np.asarray(centres, dtype=np.float64), (-1, 3)), voxel_size_m
-        )
-        old = self._keys.get(voxel_size_m, np.zeros(0, dtype=np.int64))
-        new = np.union1d(old, packed)
-        self._keys[voxel_size_m] = new
-        return int(len(new) - len(old))
+    def add_path(self, path: ArrayLike) -> None:
+        """Remember ``path`` ``(K, 6)`` (rad); rows are checked at the step it is given with."""
+        rows = np.ascontiguousarray(np.reshape(np.asarray(path, dtype=np.float64), (-1, 6)))
+        if len(rows):
+            self._paths.append(rows)
 
-    def contains(self, centres: ArrayLike, voxel_size_m: float) -> NDArray[np.bool_]:
-        """``(N,)`` whether the cell of each row of ``centres`` (m) was swept."""
-        points = np.reshape(np.asarray(centres, dtype=np.float64), (-1, 3))
-        known = self._keys.get(voxel_size_m)
-        if known is None or len(points) == 0:
-            return np.zeros(len(points), dtype=np.bool_)
-        return np.isin(_packed_keys(points, voxel_size_m), known)
+    @property
+    def paths(self) -> tuple[FloatArray, ...]:
+        """The remembered paths, oldest first."""
+        return tuple(self._paths)
 
     def __len__(self) -> int:
-        """Cells recorded, over every voxel size."""
-        return sum(len(k) for k in self._keys.values())
+        """Paths remembered."""
+        return len(self._paths)
 
 
 _SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()
+
+#: Joint step (rad) at which remembered paths are swept through a perceived world's voxels: the
+#: step at which motion planning re-checks its paths (a quarter of its 1 degree), so a path
+#: retraced is free wherever it was checked.
+SWEPT_STEP_RAD = math.radians(0.25)
+#: Growth (m) of the voxel cubes on each side when the swept and self filters look for what the
+#: arm intersects (sampling a path at :data:`SWEPT_STEP_RAD` leaves gaps far below this).
+SWEPT_TOLERANCE_M = 0.001
 
 
 def swept_space(robot: UR5e) -> SweptSpace:

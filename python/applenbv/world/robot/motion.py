@@ -16,7 +16,7 @@ the core (one call per path); any other :class:`~applenbv.world.robot.collision.
 
 A path returned with a checker of perception
 (:meth:`~applenbv.world.robot.collision.CollisionChecker.from_perception`) is taken to be executed:
-the cells the arm sweeps on it are recorded as empty
+the space the arm sweeps on it is remembered as empty
 (:func:`~applenbv.world.robot.collision.swept_space`).
 
 Failures are :class:`MotionResult` values with ``success=False`` and a reason, never exceptions.
@@ -188,7 +188,7 @@ def plan_motion(
     def done(path: FloatArray, planner: Planner) -> MotionResult:
         result = MotionResult(True, path, "ok", planner, checker.n_checks - checks0, _ms(t0))
         if isinstance(checker, CollisionChecker):
-            checker.record_path(path, max_step_rad)  # a perceived checker remembers swept cells
+            checker.record_path(path)  # a perceived checker remembers the space it swept
         return result
 
     limits = robot.joint_limits_rad

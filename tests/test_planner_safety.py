@@ -1,0 +1,178 @@
+"""The motion-safety rule: never-observed canopy space is an obstacle, swept cells are empty."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from applenbv import VoxelMap
+from applenbv.pipeline import Estimator
+from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
+from applenbv.planners.gain import GainConfig
+from applenbv.planners.nbv import NbvConfig
+from applenbv.planners.random import RandomConfig
+from applenbv.planners.safety import (
+    canopy_box_keys,
+    unknown_canopy_centers,
+    view_in_unknown_canopy,
+)
+from applenbv.world.robot import UR5e, plan_motion
+from applenbv.world.robot.collision import (
+    CollisionChecker,
+    PerceivedWorld,
+    SweptSpace,
+    swept_space,
+)
+
+VOXEL_M = 0.01
+
+
+@pytest.fixture
+def client() -> Iterator[int]:
+    cid = p.connect(p.DIRECT)
+    yield cid
+    p.disconnect(cid)
+
+
+def wall_map(x_m: float = 0.5) -> VoxelMap:
+    """A 1 cm map of a 20 x 20 cm wall at ``x = x_m`` seen from the origin: the rays carve the
+    space in front of it, the space behind it stays unknown."""
+    ys, zs = np.meshgrid(np.arange(-0.1, 0.1, 0.005), np.arange(0.4, 0.6, 0.005))
+    points = np.stack([np.full(ys.size, x_m), ys.ravel(), zs.ravel()], axis=1)
+    vmap = VoxelMap(VOXEL_M)
+    vmap.insert_scan(points, np.array([0.0, 0.0, 0.5]), max_range_m=2.0)
+    return vmap
+
+
+def test_unknown_canopy_cells_are_exactly_the_unknown_cells_of_the_grown_box() -> None:
+    vmap = wall_map()
+    cells = unknown_canopy_centers(vmap, 0.05)
+    lo, hi = canopy_box_keys(vmap, 0.05) or (None, None)
+    assert lo is not None and hi is not None
+    occupied = vmap.occupied_keys()
+    np.testing.assert_array_equal(lo, occupied.min(axis=0) - 5)
+    np.testing.assert_array_equal(hi, occupied.max(axis=0) + 5)
+    keys = np.floor(cells / VOXEL_M).astype(np.int64)
+    assert np.all((keys >= lo) & (keys <= hi))
+    assert np.all(vmap.query(cells) == VoxelMap.UNKNOWN)
+    n_box = int(np.prod(hi - lo + 1))
+    box = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 3)
+    n_unknown = int(np.sum(vmap.query((box + 0.5) * VOXEL_M) == VoxelMap.UNKNOWN))
+    assert len(cells) == n_unknown < n_box
+    # behind the wall is unknown and in the box; in front of it, on a ray, is free
+    assert vmap.query(np.array([[0.53, 0.0, 0.5]]))[0] == VoxelMap.UNKNOWN
+    assert np.min(np.linalg.norm(cells - [0.535, 0.005, 0.505], axis=1)) < 1e-9
+    assert np.min(np.linalg.norm(cells - [0.475, 0.005, 0.505], axis=1)) > 1e-3
+    assert unknown_canopy_centers(VoxelMap(VOXEL_M), 0.1).shape == (0, 3)
+    with pytest.raises(ValueError, match="margin_m"):
+        unknown_canopy_centers(vmap, -0.1)
+    with pytest.raises(ValueError, match="margin_m"):
+        unknown_canopy_centers(vmap, math.nan)
+
+
+def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
+    estimator = Estimator(VOXEL_M)
+    vmap = wall_map()
+    estimator._map = vmap  # the wall map stands for what the scans built
+    plain = estimator.perceived_obstacles()
+    safe = estimator.perceived_obstacles(unknown_margin_m=0.05)
+    n_occupied = vmap.n_occupied
+    assert len(plain.voxel_centers_in_world) == n_occupied
+    np.testing.assert_array_equal(safe.voxel_centers_in_world[:n_occupied], vmap.occupied_centers())
+    np.testing.assert_array_equal(
+        safe.voxel_centers_in_world[n_occupied:], unknown_canopy_centers(vmap, 0.05)
+    )
+    with pytest.raises(ValueError, match="margin_m"):
+        estimator.perceived_obstacles(unknown_margin_m=-1.0)
+
+
+def test_views_in_unseen_canopy_are_recognised() -> None:
+    vmap = wall_map()
+    looking_x = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # +z -> +x
+    # behind the wall (unknown, in the box), in front of it on a carved ray, outside the box
+    assert view_in_unknown_canopy(vmap, np.array([0.56, 0.0, 0.5]), looking_x, 0.1)
+    assert not view_in_unknown_canopy(vmap, np.array([0.3, 0.0, 0.5]), looking_x, 0.1)
+    assert not view_in_unknown_canopy(vmap, np.array([0.56, 0.0, 0.5]), looking_x, 0.0)
+    # the camera on a carved ray looking down: its wrist (6 and 12 cm above it) is outside the
+    # carved cone but inside the box, so the view is refused although its camera cell is free
+    looking_down = np.diag([1.0, -1.0, -1.0])
+    camera = np.array([0.45, 0.0, 0.5])
+    assert vmap.query(camera[None])[0] == VoxelMap.FREE
+    assert vmap.query(np.array([[0.45, 0.0, 0.62]]))[0] == VoxelMap.UNKNOWN
+    assert view_in_unknown_canopy(vmap, camera, looking_down, 0.1)
+    assert not view_in_unknown_canopy(VoxelMap(VOXEL_M), np.zeros(3), looking_x, 0.1)
+
+
+def test_every_view_planner_config_carries_the_rule() -> None:
+    for config in (NbvConfig(), GainConfig(), RandomConfig()):
+        assert config.safety == MotionSafetyConfig()
+        assert motion_safety_of(config).unknown_margin_m == 0.15
+    assert motion_safety_of(None) == MotionSafetyConfig()
+    off = MotionSafetyConfig(unknown_is_obstacle=False)
+    assert off.unknown_margin_m is None
+    assert "safety" not in GainConfig(safety=off).strategy_settings()
+    with pytest.raises(ValueError, match="canopy_margin_m"):
+        MotionSafetyConfig(canopy_margin_m=-0.01)
+    with pytest.raises(ValueError, match="unknown_is_obstacle"):
+        MotionSafetyConfig(unknown_is_obstacle=1)  # type: ignore[arg-type]
+
+
+def test_swept_space_keeps_paths_in_order() -> None:
+    swept = SweptSpace()
+    swept.add_path(np.zeros((3, 6)))
+    swept.add_path(np.zeros((0, 6)))
+    swept.add_path(np.ones((2, 6)))
+    assert len(swept) == 2
+    np.testing.assert_array_equal(swept.paths[1], np.ones((2, 6)))
+
+
+def _block_around_camera(robot: UR5e, q: np.ndarray) -> np.ndarray:
+    """Voxel centres filling a 30 cm cube around the camera at joints ``q``."""
+    camera = robot.world_from_camera(q)[:3, 3]
+    g = np.arange(-0.15, 0.15, VOXEL_M) + VOXEL_M / 2
+    cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.ascontiguousarray(np.round(camera / VOXEL_M) * VOXEL_M + cube)
+
+
+def test_the_arm_backs_out_of_unseen_space_through_the_space_it_swept(client: int) -> None:
+    """The arm moves in while the space is not an obstacle; then that space becomes unseen
+    canopy (a block of voxels around the camera, as when the canopy box grows). Standing in it,
+    the arm can leave only because the path that brought it there is remembered as empty:
+    without the memory the same move back is refused."""
+    robot = UR5e(client)
+    q_out = robot.home_joints.copy()
+    q_in = q_out.copy()
+    q_in[1] += 0.25
+    empty = PerceivedWorld(occupied_voxel_centers=np.zeros((0, 3)), voxel_size_m=VOXEL_M)
+    assert len(swept_space(robot)) == 0
+    assert plan_motion(robot, empty.checker(robot, q_out), q_out, q_in, seed=0).success
+    assert len(swept_space(robot)) == 1
+    block = _block_around_camera(robot, q_in)
+    grown = PerceivedWorld(occupied_voxel_centers=block, voxel_size_m=VOXEL_M)
+    forgetful = PerceivedWorld(
+        occupied_voxel_centers=block, voxel_size_m=VOXEL_M, swept_is_free=False
+    )
+    refused = plan_motion(robot, forgetful.checker(robot, q_in), q_in, q_out, seed=0, timeout_s=0.5)
+    assert not refused.success
+    back = plan_motion(robot, grown.checker(robot, q_in), q_in, q_out, seed=0, timeout_s=0.5)
+    assert back.success, back.reason
+    # only the swept part of the block is dropped (without any self filter)
+    assert 0 < len(grown.checker(robot).voxel_centers) < len(block)
+
+
+def test_only_checkers_of_perception_record_swept_space(client: int) -> None:
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0.copy()
+    q1[0] -= 0.3
+    true_world = CollisionChecker(client, robot, apples=[((2.0, 2.0, 2.0), 0.05)])
+    assert not true_world.record_path(np.stack([q0, q1]))
+    assert plan_motion(robot, true_world, q0, q1, seed=0).success
+    assert len(swept_space(robot)) == 0
