@@ -51,8 +51,9 @@ def wall_map(x_m: float = 0.5) -> VoxelMap:
 def test_unknown_canopy_cells_are_exactly_the_unknown_cells_of_the_grown_box() -> None:
     vmap = wall_map()
     cells = unknown_canopy_centers(vmap, 0.05)
-    lo, hi = canopy_box_keys(vmap, 0.05) or (None, None)
-    assert lo is not None and hi is not None
+    box = canopy_box_keys(vmap, 0.05)
+    assert box is not None
+    lo, hi = box
     occupied = vmap.occupied_keys()
     np.testing.assert_array_equal(lo, occupied.min(axis=0) - 5)
     np.testing.assert_array_equal(hi, occupied.max(axis=0) + 5)

@@ -53,12 +53,12 @@ from applenbv.world.robot.kinematics import (
 )
 
 __all__ = [
+    "SWEPT_STEP_RAD",
     "TRUE_CHECK_STEP_RAD",
     "CheckerLike",
     "CollisionChecker",
     "Contact",
     "PerceivedWorld",
-    "SWEPT_STEP_RAD",
     "SweptSpace",
     "arm_model",
     "check_spheres",
@@ -466,8 +466,9 @@ class CollisionChecker:
         swept_is_free : bool, keyword-only
             Drop the voxels the arm intersects anywhere on the paths planned with a perceived
             checker of this robot (:func:`swept_space`, checked at :data:`SWEPT_STEP_RAD`): the
-            arm went through them, so nothing rigid stands there. Default True. The returned checker records its own planned
-            paths (:func:`~applenbv.world.robot.motion.plan_motion` calls :meth:`record_path`).
+            arm went through them, so nothing rigid stands there. Default True. The returned
+            checker records its own planned paths (:func:`~applenbv.world.robot.motion.plan_motion`
+            calls :meth:`record_path`).
 
         Returns
         -------
