@@ -14,7 +14,9 @@ from applenbv.episode import Episode, EpisodeConfig, run_episode, with_camera_si
 from applenbv.geometry import fibonacci_directions
 from applenbv.metrics import evaluate_episode
 from applenbv.pipeline import Estimator
-from applenbv.planners import ControlConfig, PlannerState, RandomConfig, ViewRequest
+from applenbv.planners import ControlConfig, NbvConfig, PlannerState, RandomConfig, ViewRequest
+from applenbv.planners.base import MotionSafetyConfig
+from applenbv.planners.safety import unknown_canopy_centers
 from applenbv.protocols import PerceivedObstacles, ScanLike
 from applenbv.records import ViewRecord
 from applenbv.results import write_outputs
@@ -435,12 +437,29 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     occupied voxels and the padded fit), never the truth; a contact the world reports is kept
     in the view's record and the episode's total. planning_world="true" passes no obstacles."""
     world = FakeWorld(APPLES, collide_on={1})
-    result = Episode(_scene(), ScriptedPlanner(POSITIONS[:3]), world=world).run()
+    canopy: list[np.ndarray] = []
+
+    def observe(record: ViewRecord, scan: object, estimator: Estimator) -> None:
+        canopy.append(unknown_canopy_centers(estimator.voxel_map, 0.15))
+
+    result = Episode(_scene(), ScriptedPlanner(POSITIONS[:3]), world=world).run(observer=observe)
     assert len(world.planned_against) == 3
     first = world.planned_against[0]
     assert isinstance(first, PerceivedObstacles)
-    assert len(first.voxel_centers_in_world) == result.views[0].n_occupied
+    # the occupied voxels, then the never-observed cells of the canopy box (the default rule)
+    n_occupied = result.views[0].n_occupied
+    assert len(canopy[0]) > 0
+    assert len(first.voxel_centers_in_world) == n_occupied + len(canopy[0])
+    np.testing.assert_array_equal(first.voxel_centers_in_world[n_occupied:], canopy[0])
     assert len(first.sphere_centers_in_world) == 2
+    unsafe = FakeWorld(APPLES)
+    off = EpisodeConfig(
+        planner_config=NbvConfig(safety=MotionSafetyConfig(unknown_is_obstacle=False))
+    )
+    Episode(_scene(), ScriptedPlanner(POSITIONS[:1]), config=off, world=unsafe).run()
+    plain = unsafe.planned_against[0]
+    assert isinstance(plain, PerceivedObstacles)
+    assert len(plain.voxel_centers_in_world) == n_occupied
     assert [v.true_collisions for v in result.views] == [0, 0, 1, 0]
     assert result.true_collisions == 1
     oracle = FakeWorld(APPLES)
