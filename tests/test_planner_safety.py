@@ -10,6 +10,7 @@ import pybullet as p
 import pytest
 
 from applenbv import VoxelMap
+from applenbv.episode import run_episode
 from applenbv.pipeline import Estimator
 from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
@@ -27,6 +28,7 @@ from applenbv.world.robot.collision import (
     SweptSpace,
     swept_space,
 )
+from applenbv.world.specs import resolve_scene
 
 VOXEL_M = 0.01
 
@@ -61,11 +63,11 @@ def test_unknown_canopy_cells_are_exactly_the_unknown_cells_of_the_grown_box() -
     assert np.all((keys >= lo) & (keys <= hi))
     assert np.all(vmap.query(cells) == VoxelMap.UNKNOWN)
     n_box = int(np.prod(hi - lo + 1))
-    box = np.stack(
+    every = np.stack(
         np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
         axis=-1,
     ).reshape(-1, 3)
-    n_unknown = int(np.sum(vmap.query((box + 0.5) * VOXEL_M) == VoxelMap.UNKNOWN))
+    n_unknown = int(np.sum(vmap.query((every + 0.5) * VOXEL_M) == VoxelMap.UNKNOWN))
     assert len(cells) == n_unknown < n_box
     # behind the wall is unknown and in the box; in front of it, on a ray, is free
     assert vmap.query(np.array([[0.53, 0.0, 0.5]]))[0] == VoxelMap.UNKNOWN
@@ -177,3 +179,16 @@ def test_only_checkers_of_perception_record_swept_space(client: int) -> None:
     assert not true_world.record_path(np.stack([q0, q1]))
     assert plan_motion(robot, true_world, q0, q1, seed=0).success
     assert len(swept_space(robot)) == 0
+
+
+@pytest.mark.slow
+def test_orchard_moves_avoid_the_branch_they_never_saw() -> None:
+    """On suite:orchard/0 the second move of nbv-gain cut through a branch the map held no
+    voxel of (the diagnosis of the rule); with the rule on, no move touches anything."""
+    scene = resolve_scene("suite:orchard/0")
+    off = GainConfig(safety=MotionSafetyConfig(unknown_is_obstacle=False))
+    unsafe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False, planner_config=off)
+    safe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False)
+    assert unsafe.true_collisions > 0
+    assert safe.true_collisions == 0
+    assert safe.n_moves == 2
