@@ -362,16 +362,15 @@ class Estimator:
         padding_m : float
             Margin added to every fitted sphere's radius (m), default 2 cm (the seed's).
         unknown_margin_m : float or None, keyword-only
-            With a margin (m, >= 0), the never-observed cells inside the canopy box (the box of
-            the occupied voxels grown by this margin on every side, see
-            :func:`unknown_canopy_centers`) are obstacles too, appended to the voxels after the
-            occupied ones (a cell the robot never saw may hold a branch). ``None`` (default):
-            the occupied voxels only.
+            With a margin (m, >= 0), the never-observed cells within this distance of an occupied
+            voxel (the unseen canopy, :func:`~applenbv.planners.safety.unknown_canopy_centers`)
+            are obstacles too, appended after the occupied voxels (a cell the robot never saw
+            next to the tree may hold a branch). ``None`` (default): the occupied voxels only.
 
         Returns
         -------
         PerceivedObstacles
-            Every occupied voxel of the map (then the unknown canopy cells) and every fitted
+            Every occupied voxel of the map (then the unseen canopy cells) and every fitted
             sphere, padded.
 
         Raises

@@ -21,7 +21,7 @@ from applenbv.planners.base import (
     ViewRequest,
     request_from_view,
 )
-from applenbv.planners.safety import view_in_unknown_canopy
+from applenbv.planners.safety import UnseenCanopy
 
 __all__ = ["MAX_CANOPY_REJECTIONS", "CoreStrategyPlanner", "core_settings"]
 
@@ -66,8 +66,8 @@ class CoreStrategyPlanner:
         Every other keyword of :class:`applenbv.NbvPlanner` (see :func:`core_settings`).
     safety : MotionSafetyConfig, optional
         With unknown space an obstacle (:attr:`MotionSafetyConfig.unknown_is_obstacle`), a view
-        whose camera or wrist lies in a never-observed cell of the canopy box
-        (:func:`~applenbv.planners.safety.view_in_unknown_canopy`) is not offered: the core marks
+        whose camera or wrist lies in the unseen canopy
+        (:meth:`~applenbv.planners.safety.UnseenCanopy.holds_view`) is not offered: the core marks
         it visited and selects again, at most :data:`MAX_CANOPY_REJECTIONS` times per call.
         Default: no such filter.
 
@@ -118,10 +118,9 @@ class CoreStrategyPlanner:
         view = self._core.next_view(state.voxel_map, state.points, spheres)
         margin, voxel_map = self._canopy_margin_m, state.voxel_map
         if margin is not None and voxel_map is not None:
+            canopy = UnseenCanopy(voxel_map, margin)
             for _ in range(MAX_CANOPY_REJECTIONS):
-                if view is None or not view_in_unknown_canopy(
-                    voxel_map, view.position, view.world_from_camera, margin
-                ):
+                if view is None or not canopy.holds_view(view.position, view.world_from_camera):
                     break
                 self._core.mark_visited(view)
                 self.n_canopy_rejections += 1

@@ -1,114 +1,149 @@
-"""Never-observed space around the tree: the canopy box of a map and what lies unknown in it.
+"""Never-observed space at the tree: the unseen canopy of a map.
 
 The rule of :class:`applenbv.planners.base.MotionSafetyConfig`, in two places: the arm's
-perceived collision world holds the unknown cells of the canopy box as obstacles
+perceived collision world holds the unseen canopy cells as obstacles
 (:func:`unknown_canopy_centers`, used by :meth:`applenbv.pipeline.Estimator.perceived_obstacles`),
 and the core planners do not offer a view whose camera or wrist would stand in one
-(:func:`view_in_unknown_canopy`, used by :class:`applenbv.planners.core.CoreStrategyPlanner`), so
+(:meth:`UnseenCanopy.holds_view`, used by :class:`applenbv.planners.core.CoreStrategyPlanner`), so
 that a move is not planned only to be refused.
+
+The **unseen canopy** of a map is every never-observed cell whose centre lies within
+``margin_m`` of an occupied voxel's centre (any class): the space right around what was seen of
+the tree, where unseen branches, leaves and fruit go on (the **canopy region** is every cell that
+close, whatever its state). Observed-free cells are never in it (the space the camera looked
+through), and nor is unknown space farther from the tree, such as the arm's own side of the
+workspace, which the camera never looks at. (A region of the whole grown box, or of the box less
+the cells in front of the tree's near face, caught more unseen branches but refused most views of
+``nbv`` whose upper arm or elbow passes in front of the tree.)
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from applenbv._core import VoxelMap
-from applenbv.geometry import FloatArray
+from applenbv.geometry import FloatArray, IntArray
 
-__all__ = ["WRIST_OFFSETS_M", "canopy_box_keys", "unknown_canopy_centers", "view_in_unknown_canopy"]
+__all__ = ["WRIST_OFFSETS_M", "CanopyRegion", "UnseenCanopy", "unknown_canopy_centers"]
 
 #: Distances (m) behind the camera, along its optical axis, of the points a view checks besides
 #: the camera itself: about where the UR5e's wrist 3 and wrist 2 stand behind the camera.
 WRIST_OFFSETS_M = (0.06, 0.12)
 
 
-def canopy_box_keys(voxel_map: VoxelMap, margin_m: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(lo, hi)`` inclusive voxel keys of the canopy box: the box of the occupied voxels (any
-    class) grown by ``margin_m`` (rounded up to whole cells) on every side; None for a map
-    without occupied voxels.
-
-    Raises
-    ------
-    ValueError
-        If ``margin_m`` is negative or not finite.
-    """
+def _check_margin(margin_m: float) -> float:
     if isinstance(margin_m, bool) or not (np.isfinite(margin_m) and margin_m >= 0.0):
         raise ValueError(f"margin_m must be a finite distance >= 0 (m), got {margin_m!r}")
-    keys = np.asarray(voxel_map.occupied_keys(), dtype=np.int64).reshape(-1, 3)
-    if len(keys) == 0:
-        return None
-    grow = int(np.ceil(margin_m / float(voxel_map.voxel_size_m) - 1e-9))
-    return keys.min(axis=0) - grow, keys.max(axis=0) + grow
+    return float(margin_m)
 
 
-def view_in_unknown_canopy(
-    voxel_map: VoxelMap,
-    position: FloatArray,
-    world_from_camera: FloatArray,
-    margin_m: float,
-) -> bool:
-    """Whether a view's camera, or a point :data:`WRIST_OFFSETS_M` behind it on its optical
-    axis, lies in a never-observed cell of the canopy box (:func:`canopy_box_keys`).
+@dataclass(frozen=True, eq=False)
+class CanopyRegion:
+    """The canopy region of a map (module docs) as a mask over the box of its occupied voxels
+    grown by the margin.
 
-    Raises
-    ------
-    ValueError
-        If ``margin_m`` is negative or not finite.
+    Attributes
+    ----------
+    key_min : numpy.ndarray
+        ``(3,)`` voxel key of the mask's first cell.
+    mask : numpy.ndarray
+        ``(nx, ny, nz)`` bool, whether each cell of the box is in the region.
+    voxel_size_m : float
+        The map's voxel size (m).
     """
-    box = canopy_box_keys(voxel_map, margin_m)
-    if box is None:
-        return False
-    camera = np.asarray(position, dtype=np.float64).reshape(3)
-    axis = np.asarray(world_from_camera, dtype=np.float64).reshape(3, 3)[:, 2]
-    points = np.array([camera] + [camera - d * axis for d in WRIST_OFFSETS_M])
-    keys = np.floor(points / float(voxel_map.voxel_size_m)).astype(np.int64)
-    inside = np.all((keys >= box[0]) & (keys <= box[1]), axis=1)
-    states = np.asarray(voxel_map.query(points))
-    return bool(np.any(inside & (states == VoxelMap.UNKNOWN)))
+
+    key_min: IntArray
+    mask: np.ndarray
+    voxel_size_m: float
+
+    @classmethod
+    def of(cls, voxel_map: VoxelMap, margin_m: float) -> CanopyRegion | None:
+        """The region of ``voxel_map`` (None without occupied voxels): a Euclidean distance
+        transform of the occupied cells over their box grown by the margin.
+
+        Raises
+        ------
+        ValueError
+            If ``margin_m`` is negative or not finite.
+        """
+        margin = _check_margin(margin_m)
+        keys = np.asarray(voxel_map.occupied_keys(), dtype=np.int64).reshape(-1, 3)
+        if len(keys) == 0:
+            return None
+        size = float(voxel_map.voxel_size_m)
+        grow = int(np.floor(margin / size + 1e-9))
+        lo = keys.min(axis=0) - grow
+        dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
+        local = keys - lo
+        empty = np.ones(dims, dtype=np.bool_)
+        empty[local[:, 0], local[:, 1], local[:, 2]] = False
+        mask = distance_transform_edt(empty) * size <= margin + 1e-9
+        return cls(lo, mask, size)
+
+    def contains_keys(self, keys: IntArray) -> np.ndarray:
+        """``(N,)`` whether each voxel key ``(N, 3)`` is in the region."""
+        k = np.asarray(keys, dtype=np.int64).reshape(-1, 3) - self.key_min
+        inside = np.all((k >= 0) & (k < np.array(self.mask.shape)), axis=1)
+        out = np.zeros(len(k), dtype=np.bool_)
+        kk = k[inside]
+        out[inside] = self.mask[kk[:, 0], kk[:, 1], kk[:, 2]]
+        return out
 
 
-#: Cells of the canopy box queried per batch by :func:`unknown_canopy_centers` (bounds memory).
-_CANOPY_BATCH_CELLS = 1 << 21
-
-
-def unknown_canopy_centers(voxel_map: VoxelMap, margin_m: float) -> FloatArray:
-    """Centres of the never-observed cells inside the canopy box of ``voxel_map``.
-
-    The canopy box is :func:`canopy_box_keys`. Every cell of that box whose
-    state is :attr:`applenbv.VoxelMap.UNKNOWN` is returned, in key order (x slowest); free and
-    occupied cells are not. An empty map has no canopy: ``(0, 3)``.
+class UnseenCanopy:
+    """The unseen canopy of a map (module docs) for point queries.
 
     Parameters
     ----------
     voxel_map : VoxelMap
-        The map.
+        The map (read now; build a new one after the map changes).
     margin_m : float
-        Growth of the box (m), finite and >= 0.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(U, 3)`` cell centres ``(key + 0.5) * voxel_size_m`` (m).
+        Distance from the nearest occupied voxel's centre within which a never-observed cell is
+        canopy (m), >= 0.
 
     Raises
     ------
     ValueError
-        If ``margin_m`` is negative or not finite.
+        As :meth:`CanopyRegion.of`.
     """
-    box = canopy_box_keys(voxel_map, margin_m)
-    if box is None:
+
+    def __init__(self, voxel_map: VoxelMap, margin_m: float) -> None:
+        self._map = voxel_map
+        self.region = CanopyRegion.of(voxel_map, margin_m)
+
+    def contains(self, points: FloatArray) -> np.ndarray:
+        """``(N,)`` whether the cell of each point ``(N, 3)`` (m) is in the unseen canopy."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.region is None or len(pts) == 0:
+            return np.zeros(len(pts), dtype=np.bool_)
+        keys = np.floor(pts / self.region.voxel_size_m).astype(np.int64)
+        unknown = np.asarray(self._map.query(pts)) == VoxelMap.UNKNOWN
+        return self.region.contains_keys(keys) & unknown
+
+    def holds_view(self, position: FloatArray, world_from_camera: FloatArray) -> bool:
+        """Whether a view's camera, or a point :data:`WRIST_OFFSETS_M` behind it on its optical
+        axis, lies in the unseen canopy."""
+        camera = np.asarray(position, dtype=np.float64).reshape(3)
+        axis = np.asarray(world_from_camera, dtype=np.float64).reshape(3, 3)[:, 2]
+        points = np.array([camera] + [camera - d * axis for d in WRIST_OFFSETS_M])
+        return bool(np.any(self.contains(points)))
+
+
+def unknown_canopy_centers(voxel_map: VoxelMap, margin_m: float) -> FloatArray:
+    """Centres ``(key + 0.5) * voxel_size_m`` (m) of every cell of the unseen canopy (module
+    docs), ``(U, 3)`` in key order (x slowest); ``(0, 3)`` for a map without occupied voxels.
+
+    Raises
+    ------
+    ValueError
+        As :meth:`CanopyRegion.of`.
+    """
+    region = CanopyRegion.of(voxel_map, margin_m)
+    if region is None:
         return np.zeros((0, 3), dtype=np.float64)
-    size = float(voxel_map.voxel_size_m)
-    lo, hi = box
-    ys = np.arange(lo[1], hi[1] + 1, dtype=np.int64)
-    zs = np.arange(lo[2], hi[2] + 1, dtype=np.int64)
-    yz = np.stack(np.meshgrid(ys, zs, indexing="ij"), axis=-1).reshape(-1, 2)
-    per_batch = max(1, _CANOPY_BATCH_CELLS // len(yz))
-    out: list[FloatArray] = []
-    for x0 in range(int(lo[0]), int(hi[0]) + 1, per_batch):
-        xs = np.arange(x0, min(x0 + per_batch, int(hi[0]) + 1), dtype=np.int64)
-        cells = np.concatenate([np.repeat(xs, len(yz))[:, None], np.tile(yz, (len(xs), 1))], axis=1)
-        centres = (cells + 0.5) * size
-        states = np.asarray(voxel_map.query(centres))
-        out.append(centres[states == VoxelMap.UNKNOWN])
-    return np.ascontiguousarray(np.concatenate(out), dtype=np.float64)
+    centres = (np.argwhere(region.mask) + region.key_min + 0.5) * region.voxel_size_m
+    states = np.asarray(voxel_map.query(centres))
+    return np.ascontiguousarray(centres[states == VoxelMap.UNKNOWN], dtype=np.float64)
