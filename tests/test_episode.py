@@ -446,7 +446,7 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     assert len(world.planned_against) == 3
     first = world.planned_against[0]
     assert isinstance(first, PerceivedObstacles)
-    # the occupied voxels, then the never-observed cells of the canopy box (the default rule)
+    # the occupied voxels, then the unseen canopy cells (the default rule)
     n_occupied = result.views[0].n_occupied
     assert len(canopy[0]) > 0
     assert len(first.voxel_centers_in_world) == n_occupied + len(canopy[0])

@@ -16,11 +16,7 @@ from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
 from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
-from applenbv.planners.safety import (
-    canopy_box_keys,
-    unknown_canopy_centers,
-    view_in_unknown_canopy,
-)
+from applenbv.planners.safety import CanopyRegion, UnseenCanopy, unknown_canopy_centers
 from applenbv.world.robot import UR5e, plan_motion
 from applenbv.world.robot.collision import (
     CollisionChecker,
@@ -50,34 +46,33 @@ def wall_map(x_m: float = 0.5) -> VoxelMap:
     return vmap
 
 
-def test_unknown_canopy_cells_are_exactly_the_unknown_cells_of_the_grown_box() -> None:
+def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_voxel() -> None:
+    """Checked against a brute-force distance computation on the wall map."""
     vmap = wall_map()
-    cells = unknown_canopy_centers(vmap, 0.05)
-    box = canopy_box_keys(vmap, 0.05)
-    assert box is not None
-    lo, hi = box
-    occupied = vmap.occupied_keys()
-    np.testing.assert_array_equal(lo, occupied.min(axis=0) - 5)
-    np.testing.assert_array_equal(hi, occupied.max(axis=0) + 5)
-    keys = np.floor(cells / VOXEL_M).astype(np.int64)
-    assert np.all((keys >= lo) & (keys <= hi))
-    assert np.all(vmap.query(cells) == VoxelMap.UNKNOWN)
-    n_box = int(np.prod(hi - lo + 1))
+    margin = 0.05
+    cells = unknown_canopy_centers(vmap, margin)
+    occupied = vmap.occupied_centers()
+    keys = vmap.occupied_keys()
+    lo, hi = keys.min(axis=0) - 5, keys.max(axis=0) + 5
     every = np.stack(
         np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
         axis=-1,
     ).reshape(-1, 3)
-    n_unknown = int(np.sum(vmap.query((every + 0.5) * VOXEL_M) == VoxelMap.UNKNOWN))
-    assert len(cells) == n_unknown < n_box
-    # behind the wall is unknown and in the box; in front of it, on a ray, is free
-    assert vmap.query(np.array([[0.53, 0.0, 0.5]]))[0] == VoxelMap.UNKNOWN
-    assert np.min(np.linalg.norm(cells - [0.535, 0.005, 0.505], axis=1)) < 1e-9
-    assert np.min(np.linalg.norm(cells - [0.475, 0.005, 0.505], axis=1)) > 1e-3
+    centres = (every + 0.5) * VOXEL_M
+    nearest = np.array([np.min(np.linalg.norm(occupied - c, axis=1)) for c in centres[::1]])
+    expected = centres[(nearest <= margin + 1e-9) & (vmap.query(centres) == VoxelMap.UNKNOWN)]
+    np.testing.assert_allclose(cells, expected)
+    assert len(cells) > 0
+    # behind the wall is unseen canopy; in front of it, on a carved ray, is not; nor far away
+    canopy = UnseenCanopy(vmap, margin)
+    inside = canopy.contains(np.array([[0.53, 0.0, 0.5], [0.47, 0.0, 0.5], [0.8, 0.0, 0.5]]))
+    np.testing.assert_array_equal(inside, [True, False, False])
+    assert CanopyRegion.of(VoxelMap(VOXEL_M), 0.1) is None
     assert unknown_canopy_centers(VoxelMap(VOXEL_M), 0.1).shape == (0, 3)
     with pytest.raises(ValueError, match="margin_m"):
         unknown_canopy_centers(vmap, -0.1)
     with pytest.raises(ValueError, match="margin_m"):
-        unknown_canopy_centers(vmap, math.nan)
+        UnseenCanopy(vmap, math.nan)
 
 
 def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
@@ -92,25 +87,27 @@ def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
     np.testing.assert_array_equal(
         safe.voxel_centers_in_world[n_occupied:], unknown_canopy_centers(vmap, 0.05)
     )
+    assert len(safe.voxel_centers_in_world) > n_occupied
     with pytest.raises(ValueError, match="margin_m"):
         estimator.perceived_obstacles(unknown_margin_m=-1.0)
 
 
 def test_views_in_unseen_canopy_are_recognised() -> None:
     vmap = wall_map()
+    canopy = UnseenCanopy(vmap, 0.1)
     looking_x = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # +z -> +x
-    # behind the wall (unknown, in the box), in front of it on a carved ray, outside the box
-    assert view_in_unknown_canopy(vmap, np.array([0.56, 0.0, 0.5]), looking_x, 0.1)
-    assert not view_in_unknown_canopy(vmap, np.array([0.3, 0.0, 0.5]), looking_x, 0.1)
-    assert not view_in_unknown_canopy(vmap, np.array([0.56, 0.0, 0.5]), looking_x, 0.0)
+    # behind the wall (unknown, next to it), in front of it on a carved ray, far behind it
+    assert canopy.holds_view(np.array([0.56, 0.0, 0.5]), looking_x)
+    assert not canopy.holds_view(np.array([0.3, 0.0, 0.5]), looking_x)
+    assert not canopy.holds_view(np.array([0.8, 0.0, 0.5]), looking_x)
     # the camera on a carved ray looking down: its wrist (6 and 12 cm above it) is outside the
-    # carved cone but inside the box, so the view is refused although its camera cell is free
+    # carved cone but next to the wall, so the view is refused although its camera cell is free
     looking_down = np.diag([1.0, -1.0, -1.0])
     camera = np.array([0.45, 0.0, 0.5])
     assert vmap.query(camera[None])[0] == VoxelMap.FREE
     assert vmap.query(np.array([[0.45, 0.0, 0.62]]))[0] == VoxelMap.UNKNOWN
-    assert view_in_unknown_canopy(vmap, camera, looking_down, 0.1)
-    assert not view_in_unknown_canopy(VoxelMap(VOXEL_M), np.zeros(3), looking_x, 0.1)
+    assert canopy.holds_view(camera, looking_down)
+    assert not UnseenCanopy(VoxelMap(VOXEL_M), 0.1).holds_view(np.zeros(3), looking_x)
 
 
 def test_every_view_planner_config_carries_the_rule() -> None:
@@ -146,7 +143,7 @@ def _block_around_camera(robot: UR5e, q: np.ndarray) -> np.ndarray:
 
 def test_the_arm_backs_out_of_unseen_space_through_the_space_it_swept(client: int) -> None:
     """The arm moves in while the space is not an obstacle; then that space becomes unseen
-    canopy (a block of voxels around the camera, as when the canopy box grows). Standing in it,
+    canopy (a block of voxels around the camera, as when the map grows). Standing in it,
     the arm can leave only because the path that brought it there is remembered as empty:
     without the memory the same move back is refused."""
     robot = UR5e(client)

@@ -107,25 +107,29 @@ class MotionSafetyConfig:
 
     The arm plans against what the robot perceived (the map's occupied voxels of any class, the
     fitted spheres padded, the ground, itself). A depth camera sees only the front of a tree, so
-    most of the canopy is *never observed* and would count as free: the moves of every planner
-    then cut through unseen branches (on ``suite:orchard`` nearly every true contact was with a
-    branch the map held no voxel of, along the path and not at the goal). With
-    :attr:`unknown_is_obstacle` the never-observed cells inside the **canopy box** (the box of
-    the occupied voxels, grown by :attr:`canopy_margin_m` on every side) are obstacles too, so a
-    move goes through observed-free space near the tree (or around the box), and a view whose
-    camera or wrist would stand in unseen canopy is unreachable (the planner then gets it back
-    as unreachable and offers its next view). Cells the arm itself has swept on its executed
-    moves count as empty (see :func:`applenbv.world.robot.collision.swept_space`): whatever
-    stood there let the arm through.
+    most of the canopy is *never observed* and would count as free: the moves then cut through
+    unseen branches (on ``suite:orchard/0-3`` every true contact was with a branch, along the
+    path rather than at the goal, and the touched branch was unknown in the map: no occupied
+    voxel within 2 cm of it, 95-100 % of its cells never observed, up to 0.14 m from the nearest
+    occupied voxel). With :attr:`unknown_is_obstacle`, the **unseen canopy** (the never-observed
+    cells within :attr:`canopy_margin_m` of an occupied voxel, see
+    :mod:`applenbv.planners.safety`) is an obstacle too, so a move keeps to observed-free space
+    near the tree, and a view whose camera or wrist would stand in unseen canopy is not offered
+    by the core planners (:class:`applenbv.planners.core.CoreStrategyPlanner`) and is refused by
+    IK if offered. Space the arm itself has swept on its executed moves counts as empty
+    (:func:`applenbv.world.robot.collision.swept_space`): whatever stood there let the arm
+    through, and the arm can back out the way it came.
 
     Attributes
     ----------
     unknown_is_obstacle : bool
-        Treat never-observed cells inside the canopy box as obstacles, default True (False: the
-        previous rule, unknown space is free).
+        Treat the unseen canopy as an obstacle, default True (False: the previous rule,
+        never-observed space is free).
     canopy_margin_m : float
-        Growth of the canopy box beyond the occupied voxels on every side (m), default 0.15:
-        unseen branches were touched up to 0.14 m from the nearest occupied voxel.
+        Distance (m) from an occupied voxel's centre within which a never-observed cell is
+        unseen canopy, default 0.15 (the farthest touched branch of the diagnosis was 0.14 m
+        from the nearest occupied voxel; a box of the whole canopy, or 0.25 m, refused most of
+        ``nbv``'s views).
     """
 
     unknown_is_obstacle: bool = True

@@ -81,7 +81,8 @@ class GainConfig(PlannerConfig):
         The exploration term uses every n-th ray across and down, default 4.
     safety : MotionSafetyConfig
         What the arm's moves to this planner's views avoid besides the perceived obstacles
-        (default: never-observed cells of the canopy box, margin 0.15 m).
+        (default: the unseen canopy, never-observed cells within 0.15 m of an occupied
+        voxel).
 
     Raises
     ------

@@ -36,7 +36,8 @@ class NbvConfig(PlannerConfig):
         A bin with at least this many points is full, default 100 (the seed's).
     safety : MotionSafetyConfig
         What the arm's moves to this planner's views avoid besides the perceived obstacles
-        (default: never-observed cells of the canopy box, margin 0.15 m).
+        (default: the unseen canopy, never-observed cells within 0.15 m of an occupied
+        voxel).
     """
 
     reach: ReachConfig = field(default_factory=ReachConfig)

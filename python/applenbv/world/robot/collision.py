@@ -684,7 +684,7 @@ class SweptSpace:
     A robot knows where its own arm has been: a cell it passed through holds nothing rigid, so
     the perceived collision world drops the voxels the arm intersects anywhere on these paths,
     even where the map never observed them (which is what lets the arm back out of space that
-    became unseen canopy when the canopy box grew, see
+    became unseen canopy when the map grew, see
     :class:`applenbv.planners.base.MotionSafetyConfig`). One per robot (:func:`swept_space`).
     """
 
