@@ -73,6 +73,8 @@ def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_vox
         unknown_canopy_centers(vmap, -0.1)
     with pytest.raises(ValueError, match="margin_m"):
         UnseenCanopy(vmap, math.nan)
+    with pytest.raises(ValueError, match="MAX_CANOPY_CELLS"):
+        CanopyRegion.of(vmap, 2.5)  # a 5 m cube around the wall
 
 
 def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:

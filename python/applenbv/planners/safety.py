@@ -22,12 +22,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
 
 from applenbv._core import VoxelMap
 from applenbv.geometry import FloatArray, IntArray
 
-__all__ = ["WRIST_OFFSETS_M", "CanopyRegion", "UnseenCanopy", "unknown_canopy_centers"]
+__all__ = [
+    "MAX_CANOPY_CELLS",
+    "WRIST_OFFSETS_M",
+    "CanopyRegion",
+    "UnseenCanopy",
+    "unknown_canopy_centers",
+]
+
+#: Most cells of the grown box of a map's occupied voxels :class:`CanopyRegion` works on
+#: (2**26: a 4 m cube at 1 cm; the distance transform takes 8 bytes per cell).
+MAX_CANOPY_CELLS = 1 << 26
 
 #: Distances (m) behind the camera, along its optical axis, of the points a view checks besides
 #: the camera itself: about where the UR5e's wrist 3 and wrist 2 stand behind the camera.
@@ -56,7 +67,7 @@ class CanopyRegion:
     """
 
     key_min: IntArray
-    mask: np.ndarray
+    mask: NDArray[np.bool_]
     voxel_size_m: float
 
     @classmethod
@@ -67,7 +78,8 @@ class CanopyRegion:
         Raises
         ------
         ValueError
-            If ``margin_m`` is negative or not finite.
+            If ``margin_m`` is negative or not finite, or the grown box has more than
+            :data:`MAX_CANOPY_CELLS` cells.
         """
         margin = _check_margin(margin_m)
         keys = np.asarray(voxel_map.occupied_keys(), dtype=np.int64).reshape(-1, 3)
@@ -77,13 +89,20 @@ class CanopyRegion:
         grow = int(np.floor(margin / size + 1e-9))
         lo = keys.min(axis=0) - grow
         dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
+        n_cells = int(np.prod(dims))
+        if n_cells > MAX_CANOPY_CELLS:
+            raise ValueError(
+                f"the box of the map's occupied voxels grown by margin_m={margin} m has {n_cells} "
+                f"cells, more than MAX_CANOPY_CELLS={MAX_CANOPY_CELLS}: give the map the tree "
+                "only, larger voxels or a smaller margin"
+            )
         local = keys - lo
         empty = np.ones(dims, dtype=np.bool_)
         empty[local[:, 0], local[:, 1], local[:, 2]] = False
         mask = distance_transform_edt(empty) * size <= margin + 1e-9
         return cls(lo, mask, size)
 
-    def contains_keys(self, keys: IntArray) -> np.ndarray:
+    def contains_keys(self, keys: IntArray) -> NDArray[np.bool_]:
         """``(N,)`` whether each voxel key ``(N, 3)`` is in the region."""
         k = np.asarray(keys, dtype=np.int64).reshape(-1, 3) - self.key_min
         inside = np.all((k >= 0) & (k < np.array(self.mask.shape)), axis=1)
@@ -114,14 +133,15 @@ class UnseenCanopy:
         self._map = voxel_map
         self.region = CanopyRegion.of(voxel_map, margin_m)
 
-    def contains(self, points: FloatArray) -> np.ndarray:
+    def contains(self, points: FloatArray) -> NDArray[np.bool_]:
         """``(N,)`` whether the cell of each point ``(N, 3)`` (m) is in the unseen canopy."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if self.region is None or len(pts) == 0:
             return np.zeros(len(pts), dtype=np.bool_)
         keys = np.floor(pts / self.region.voxel_size_m).astype(np.int64)
         unknown = np.asarray(self._map.query(pts)) == VoxelMap.UNKNOWN
-        return self.region.contains_keys(keys) & unknown
+        inside: NDArray[np.bool_] = self.region.contains_keys(keys) & unknown
+        return inside
 
     def holds_view(self, position: FloatArray, world_from_camera: FloatArray) -> bool:
         """Whether a view's camera, or a point :data:`WRIST_OFFSETS_M` behind it on its optical
