@@ -63,8 +63,14 @@ def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_vox
     expected = centres[(nearest <= margin + 1e-9) & (vmap.query(centres) == VoxelMap.UNKNOWN)]
     np.testing.assert_allclose(cells, expected)
     assert len(cells) > 0
-    # behind the wall is unseen canopy; in front of it, on a carved ray, is not; nor far away
+    # the point queries (a k-d tree) agree with the grid (a distance transform) on every cell
     canopy = UnseenCanopy(vmap, margin)
+    box_cells = centres + np.random.default_rng(0).uniform(-0.004, 0.004, centres.shape)
+    np.testing.assert_array_equal(
+        canopy.contains(box_cells),
+        (nearest <= margin + 1e-9) & (vmap.query(centres) == VoxelMap.UNKNOWN),
+    )
+    # behind the wall is unseen canopy; in front of it, on a carved ray, is not; nor far away
     inside = canopy.contains(np.array([[0.53, 0.0, 0.5], [0.47, 0.0, 0.5], [0.8, 0.0, 0.5]]))
     np.testing.assert_array_equal(inside, [True, False, False])
     assert CanopyRegion.of(VoxelMap(VOXEL_M), 0.1) is None

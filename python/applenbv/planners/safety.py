@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 
 from applenbv._core import VoxelMap
 from applenbv.geometry import FloatArray, IntArray
@@ -113,7 +114,8 @@ class CanopyRegion:
 
 
 class UnseenCanopy:
-    """The unseen canopy of a map (module docs) for point queries.
+    """The unseen canopy of a map (module docs) for point queries: a k-d tree of the occupied
+    voxels' centres (no grid), for a few points per view.
 
     Parameters
     ----------
@@ -126,21 +128,26 @@ class UnseenCanopy:
     Raises
     ------
     ValueError
-        As :meth:`CanopyRegion.of`.
+        If ``margin_m`` is negative or not finite.
     """
 
     def __init__(self, voxel_map: VoxelMap, margin_m: float) -> None:
+        self.margin_m = _check_margin(margin_m)
         self._map = voxel_map
-        self.region = CanopyRegion.of(voxel_map, margin_m)
+        self._size = float(voxel_map.voxel_size_m)
+        occupied = np.asarray(voxel_map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
+        self._tree = cKDTree(occupied) if len(occupied) else None
 
     def contains(self, points: FloatArray) -> NDArray[np.bool_]:
-        """``(N,)`` whether the cell of each point ``(N, 3)`` (m) is in the unseen canopy."""
+        """``(N,)`` whether the cell of each point ``(N, 3)`` (m) is in the unseen canopy (the
+        same cells as :func:`unknown_canopy_centers`)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if self.region is None or len(pts) == 0:
+        if self._tree is None or len(pts) == 0:
             return np.zeros(len(pts), dtype=np.bool_)
-        keys = np.floor(pts / self.region.voxel_size_m).astype(np.int64)
-        unknown = np.asarray(self._map.query(pts)) == VoxelMap.UNKNOWN
-        inside: NDArray[np.bool_] = self.region.contains_keys(keys) & unknown
+        centres = (np.floor(pts / self._size) + 0.5) * self._size
+        distance, _ = self._tree.query(centres, k=1, distance_upper_bound=self.margin_m + 1e-9)
+        unknown = np.asarray(self._map.query(centres)) == VoxelMap.UNKNOWN
+        inside: NDArray[np.bool_] = np.isfinite(distance) & unknown
         return inside
 
     def holds_view(self, position: FloatArray, world_from_camera: FloatArray) -> bool:
