@@ -451,6 +451,7 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     assert len(canopy[0]) > 0
     assert len(first.voxel_centers_in_world) == n_occupied + len(canopy[0])
     np.testing.assert_array_equal(first.voxel_centers_in_world[n_occupied:], canopy[0])
+    assert first.voxel_size_m == pytest.approx(0.01 + 2 * MotionSafetyConfig().voxel_padding_m)
     assert len(first.sphere_centers_in_world) == 2
     unsafe = FakeWorld(APPLES)
     off = EpisodeConfig(
@@ -460,6 +461,7 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     plain = unsafe.planned_against[0]
     assert isinstance(plain, PerceivedObstacles)
     assert len(plain.voxel_centers_in_world) == n_occupied
+    assert plain.voxel_size_m == pytest.approx(0.01 + 2 * MotionSafetyConfig().voxel_padding_m)
     assert [v.true_collisions for v in result.views] == [0, 0, 1, 0]
     assert result.true_collisions == 1
     oracle = FakeWorld(APPLES)

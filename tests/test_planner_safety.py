@@ -96,8 +96,13 @@ def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
         safe.voxel_centers_in_world[n_occupied:], unknown_canopy_centers(vmap, 0.05)
     )
     assert len(safe.voxel_centers_in_world) > n_occupied
+    assert plain.voxel_size_m == VOXEL_M
+    padded = estimator.perceived_obstacles(voxel_padding_m=0.01)
+    assert padded.voxel_size_m == pytest.approx(VOXEL_M + 0.02)
     with pytest.raises(ValueError, match="margin_m"):
         estimator.perceived_obstacles(unknown_margin_m=-1.0)
+    with pytest.raises(ValueError, match="voxel_padding_m"):
+        estimator.perceived_obstacles(voxel_padding_m=math.inf)
 
 
 def test_views_in_unseen_canopy_are_recognised() -> None:
@@ -128,6 +133,8 @@ def test_every_view_planner_config_carries_the_rule() -> None:
     assert "safety" not in GainConfig(safety=off).strategy_settings()
     with pytest.raises(ValueError, match="canopy_margin_m"):
         MotionSafetyConfig(canopy_margin_m=-0.01)
+    with pytest.raises(ValueError, match="voxel_padding_m"):
+        MotionSafetyConfig(voxel_padding_m=math.nan)
     with pytest.raises(ValueError, match="unknown_is_obstacle"):
         MotionSafetyConfig(unknown_is_obstacle=1)  # type: ignore[arg-type]
 

@@ -390,7 +390,8 @@ class _Runner:
             attempts += 1
             obstacles = (
                 self.estimator.perceived_obstacles(
-                    unknown_margin_m=self.episode.motion_safety.unknown_margin_m
+                    unknown_margin_m=self.episode.motion_safety.unknown_margin_m,
+                    voxel_padding_m=self.episode.motion_safety.voxel_padding_m,
                 )
                 if self.cfg.planning_world == "perceived"
                 else None

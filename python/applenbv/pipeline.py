@@ -353,7 +353,11 @@ class Estimator:
         return self._planner.next_view(self.state(camera_position, camera_world_from_camera))
 
     def perceived_obstacles(
-        self, padding_m: float = OBSTACLE_PADDING_M, *, unknown_margin_m: float | None = None
+        self,
+        padding_m: float = OBSTACLE_PADDING_M,
+        *,
+        unknown_margin_m: float | None = None,
+        voxel_padding_m: float = 0.0,
     ) -> PerceivedObstacles:
         """The obstacles the arm should plan its next move against: what was perceived.
 
@@ -366,6 +370,10 @@ class Estimator:
             voxel (the unseen canopy, :func:`~applenbv.planners.safety.unknown_canopy_centers`)
             are obstacles too, appended after the occupied voxels (a cell the robot never saw
             next to the tree may hold a branch). ``None`` (default): the occupied voxels only.
+        voxel_padding_m : float, keyword-only
+            Growth of every voxel cube on each side (m, >= 0), default 0: the obstacles' cube
+            edge :attr:`~applenbv.protocols.PerceivedObstacles.voxel_size_m` is the map's voxel
+            size plus twice this.
 
         Returns
         -------
@@ -376,17 +384,21 @@ class Estimator:
         Raises
         ------
         ValueError
-            If the padding or the margin is negative or not finite.
+            If a padding or the margin is negative or not finite.
         """
         if not (np.isfinite(padding_m) and padding_m >= 0.0):
             raise ValueError(f"padding_m must be a non-negative number, got {padding_m}")
+        if not (np.isfinite(voxel_padding_m) and voxel_padding_m >= 0.0):
+            raise ValueError(
+                f"voxel_padding_m must be a non-negative number (m), got {voxel_padding_m}"
+            )
         voxels = np.asarray(self._map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
         if unknown_margin_m is not None:
             unknown = unknown_canopy_centers(self._map, unknown_margin_m)
             voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
         return PerceivedObstacles(
             voxel_centers_in_world=voxels,
-            voxel_size_m=float(self._map.voxel_size_m),
+            voxel_size_m=float(self._map.voxel_size_m) + 2.0 * voxel_padding_m,
             sphere_centers_in_world=np.array(
                 [s.center for s in self._spheres], dtype=np.float64
             ).reshape(-1, 3),

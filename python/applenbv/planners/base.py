@@ -130,10 +130,15 @@ class MotionSafetyConfig:
         unseen canopy, default 0.15 (the farthest touched branch of the diagnosis was 0.14 m
         from the nearest occupied voxel; a box of the whole canopy, or 0.25 m, refused most of
         ``nbv``'s views).
+    voxel_padding_m : float
+        Growth (m) of every obstacle voxel (occupied or unseen canopy) on each side in the
+        arm's collision world, default 0.01: a move keeps a centimetre from what the map holds
+        (contacts were found with the arm 1-27 mm from the nearest perceived obstacle).
     """
 
     unknown_is_obstacle: bool = True
     canopy_margin_m: float = 0.15
+    voxel_padding_m: float = 0.01
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -142,12 +147,12 @@ class MotionSafetyConfig:
                 "MotionSafetyConfig.unknown_is_obstacle must be a bool, got "
                 f"{self.unknown_is_obstacle!r}"
             )
-        margin = self.canopy_margin_m
-        if isinstance(margin, bool) or not math.isfinite(margin) or margin < 0.0:
-            raise ValueError(
-                f"MotionSafetyConfig.canopy_margin_m must be a finite distance >= 0 (m), "
-                f"got {margin!r}"
-            )
+        for name in ("canopy_margin_m", "voxel_padding_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not math.isfinite(value) or value < 0.0:
+                raise ValueError(
+                    f"MotionSafetyConfig.{name} must be a finite distance >= 0 (m), got {value!r}"
+                )
 
     @property
     def unknown_margin_m(self) -> float | None:
