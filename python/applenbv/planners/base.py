@@ -40,6 +40,7 @@ from applenbv.protocols import SphereLike
 from applenbv.truth import GroundTruth
 
 __all__ = [
+    "MotionSafetyConfig",
     "Planner",
     "PlannerConfig",
     "PlannerContext",
@@ -48,6 +49,7 @@ __all__ = [
     "ViewRequest",
     "bin_view",
     "make_planner",
+    "motion_safety_of",
     "planner_config_type",
     "planner_names",
     "planner_needs_ground_truth",
@@ -97,6 +99,73 @@ class ReachConfig:
         p = np.asarray(position, dtype=np.float64)
         near = float(np.linalg.norm(p - self.shoulder_in_world(robot_base))) <= self.reach_m
         return near and float(p[2]) >= self.min_z_m
+
+
+@dataclass(frozen=True)
+class MotionSafetyConfig:
+    """What the arm treats as an obstacle when it plans a move to a planner's view.
+
+    The arm plans against what the robot perceived (the map's occupied voxels of any class, the
+    fitted spheres padded, the ground, itself). A depth camera sees only the front of a tree, so
+    most of the canopy is *never observed* and would count as free: the moves then cut through
+    unseen branches (on ``suite:orchard/0-3`` every true contact was with a branch, along the
+    path rather than at the goal, and the touched branch was unknown in the map: no occupied
+    voxel within 2 cm of it, 95-100 % of its cells never observed, up to 0.14 m from the nearest
+    occupied voxel). With :attr:`unknown_is_obstacle`, the **unseen canopy** (the never-observed
+    cells within :attr:`canopy_margin_m` of an occupied voxel, see
+    :mod:`applenbv.planners.safety`) is an obstacle too, so a move keeps to observed-free space
+    near the tree, and a view whose camera or wrist would stand in unseen canopy is not offered
+    by the core planners (:class:`applenbv.planners.core.CoreStrategyPlanner`) and is refused by
+    IK if offered. Space the arm itself has swept on its executed moves counts as empty
+    (:func:`applenbv.world.robot.collision.swept_space`): whatever stood there let the arm
+    through, and the arm can back out the way it came.
+
+    Attributes
+    ----------
+    unknown_is_obstacle : bool
+        Treat the unseen canopy as an obstacle, default True (False: the previous rule,
+        never-observed space is free).
+    canopy_margin_m : float
+        Distance (m) from an occupied voxel's centre within which a never-observed cell is
+        unseen canopy, default 0.15 (the farthest touched branch of the diagnosis was 0.14 m
+        from the nearest occupied voxel; a box of the whole canopy, or 0.25 m, refused most of
+        ``nbv``'s views).
+    voxel_padding_m : float
+        Growth (m) of every obstacle voxel (occupied or unseen canopy) on each side in the
+        arm's collision world, default 0.01: a move keeps a centimetre from what the map holds
+        (contacts were found with the arm 1-27 mm from the nearest perceived obstacle).
+    """
+
+    unknown_is_obstacle: bool = True
+    canopy_margin_m: float = 0.15
+    voxel_padding_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        """Check the values."""
+        if not isinstance(self.unknown_is_obstacle, bool):
+            raise ValueError(
+                "MotionSafetyConfig.unknown_is_obstacle must be a bool, got "
+                f"{self.unknown_is_obstacle!r}"
+            )
+        for name in ("canopy_margin_m", "voxel_padding_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not math.isfinite(value) or value < 0.0:
+                raise ValueError(
+                    f"MotionSafetyConfig.{name} must be a finite distance >= 0 (m), got {value!r}"
+                )
+
+    @property
+    def unknown_margin_m(self) -> float | None:
+        """The canopy margin when unknown cells are obstacles, else None (for
+        :meth:`applenbv.pipeline.Estimator.perceived_obstacles`)."""
+        return self.canopy_margin_m if self.unknown_is_obstacle else None
+
+
+def motion_safety_of(config: object) -> MotionSafetyConfig:
+    """The :class:`MotionSafetyConfig` of a planner config (its ``safety`` field), or the
+    defaults for a config without one (or ``None``)."""
+    safety = getattr(config, "safety", None)
+    return safety if isinstance(safety, MotionSafetyConfig) else MotionSafetyConfig()
 
 
 @dataclass(frozen=True)

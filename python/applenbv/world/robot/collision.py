@@ -53,13 +53,16 @@ from applenbv.world.robot.kinematics import (
 )
 
 __all__ = [
+    "SWEPT_STEP_RAD",
     "TRUE_CHECK_STEP_RAD",
     "CheckerLike",
     "CollisionChecker",
     "Contact",
     "PerceivedWorld",
+    "SweptSpace",
     "arm_model",
     "check_spheres",
+    "swept_space",
     "true_contact_checker",
 ]
 
@@ -394,6 +397,9 @@ class CollisionChecker:
             voxels = np.ascontiguousarray(voxel_centers, dtype=np.float64)
         self.voxel_centers: FloatArray = voxels
         """(N, 3) centres (m) of the voxel cubes, in the order of ``"voxel <i>"`` contacts."""
+        self.perceived_voxel_size_m: float | None = None
+        """The map's voxel size (m) for a checker of perception (:meth:`from_perception`), whose
+        planned paths are recorded in :func:`swept_space`; None for any other checker."""
         self.world = _core.CollisionWorld(
             ground_z_m=ground_z_m,
             sphere_centers=all_centres,
@@ -429,6 +435,7 @@ class CollisionChecker:
         voxel_padding_m: float = 0.0,
         self_filter_q: ArrayLike | None = None,
         self_collision: bool = True,
+        swept_is_free: bool = True,
     ) -> CollisionChecker:
         """The checker of what the robot perceived: map voxels, fitted spheres, ground, self.
 
@@ -456,12 +463,19 @@ class CollisionChecker:
             must not make the start of every motion "in collision". Default: keep all voxels.
         self_collision : bool
             Check the arm against itself; default True.
+        swept_is_free : bool, keyword-only
+            Drop the voxels the arm intersects anywhere on the paths planned with a perceived
+            checker of this robot (:func:`swept_space`, checked at :data:`SWEPT_STEP_RAD`): the
+            arm went through them, so nothing rigid stands there. Default True. The returned
+            checker records its own planned paths (:func:`~applenbv.world.robot.motion.plan_motion`
+            calls :meth:`record_path`).
 
         Returns
         -------
         CollisionChecker
             Sphere ``i`` of :attr:`spheres` is ``spheres[i]``; ``"voxel <i>"`` contacts name rows
-            of ``occupied_voxel_centers`` (after the self filter, rows of :attr:`voxel_centers`).
+            of :attr:`voxel_centers` (``occupied_voxel_centers`` less the swept and
+            self-filtered ones).
         """
         if not math.isfinite(voxel_padding_m) or voxel_padding_m < 0:
             raise ValueError(
@@ -489,28 +503,40 @@ class CollisionChecker:
             raise ValueError(f"occupied_voxel_centers must have shape (N, 3), got {centres.shape}")
         cube = size + 2.0 * voxel_padding_m
 
-        def build(voxels: FloatArray) -> CollisionChecker:
-            return cls(
+        def build(voxels: FloatArray, grow_m: float = 0.0) -> CollisionChecker:
+            built = cls(
                 robot.client,
                 robot,
                 apples=pairs,
                 apple_padding_m=padding_m,
                 voxel_centers=voxels,
-                voxel_size_m=cube,
+                voxel_size_m=cube + 2.0 * grow_m,
                 ground_z_m=ground_z_m,
                 self_collision=self_collision,
             )
+            built.perceived_voxel_size_m = size
+            return built
 
-        checker = build(centres)
-        if self_filter_q is not None and len(centres):
-            touched = [
+        if not len(centres) or (self_filter_q is None and not swept_is_free):
+            return build(centres)
+        # the filters look with cubes grown by a hair, so that a voxel the arm grazes between
+        # two samples of a remembered path is dropped too (a retraced path is sampled elsewhere)
+        checker = build(centres, SWEPT_TOLERANCE_M)
+        drop: set[int] = set()
+        if swept_is_free:
+            for path in swept_space(robot).paths:
+                drop.update(
+                    i
+                    for kind, i in checker.core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
+                    if kind == "voxel"
+                )
+        if self_filter_q is not None:
+            drop.update(
                 i for kind, i in checker.core.touched_obstacles(self_filter_q) if kind == "voxel"
-            ]
-            if touched:
-                keep = np.ones(len(centres), dtype=bool)
-                keep[touched] = False
-                checker = build(np.ascontiguousarray(centres[keep]))
-        return checker
+            )
+        keep = np.ones(len(centres), dtype=bool)
+        keep[np.fromiter(drop, dtype=np.int64, count=len(drop))] = False
+        return build(np.ascontiguousarray(centres[keep]))
 
     @property
     def spheres(self) -> list[tuple[FloatArray, float]]:
@@ -582,6 +608,18 @@ class CollisionChecker:
         ``max_distance_m``; negative values are penetration depths."""
         return float(self.core.clearance_m(q, max_distance_m=max_distance_m))
 
+    def record_path(self, path: ArrayLike) -> bool:
+        """Remember ``path`` ``(K, 6)`` (rad) in :func:`swept_space` as space the arm swept, for
+        a checker of perception; another checker records nothing. Returns whether it recorded.
+
+        Called by :func:`~applenbv.world.robot.motion.plan_motion` for every path it returns:
+        the arm is taken to execute what it planned.
+        """
+        if self.perceived_voxel_size_m is None:
+            return False
+        swept_space(self.robot).add_path(path)
+        return True
+
     @contextmanager
     def holding_joints(self) -> Iterator[None]:
         """Kept for the interface of the PyBullet checker: the Rust checker never changes the
@@ -608,6 +646,9 @@ class PerceivedWorld:
         Ground height (m); default 0.
     voxel_padding_m : float
         Grows every voxel cube on each side (m); default 0.
+    swept_is_free : bool
+        Cells the arm has swept on earlier planned moves are empty (see
+        :meth:`CollisionChecker.from_perception`); default True.
     """
 
     occupied_voxel_centers: FloatArray
@@ -616,6 +657,7 @@ class PerceivedWorld:
     padding_m: float = 0.02
     ground_z_m: float | None = 0.0
     voxel_padding_m: float = 0.0
+    swept_is_free: bool = True
 
     def checker(self, robot: UR5e, q_now: ArrayLike | None = None) -> CollisionChecker:
         """The checker of this world for ``robot``.
@@ -632,7 +674,56 @@ class PerceivedWorld:
             self.ground_z_m,
             voxel_padding_m=self.voxel_padding_m,
             self_filter_q=q_now,
+            swept_is_free=self.swept_is_free,
         )
+
+
+class SweptSpace:
+    """The paths (joint waypoints) the arm has executed, as space known to be empty.
+
+    A robot knows where its own arm has been: a cell it passed through holds nothing rigid, so
+    the perceived collision world drops the voxels the arm intersects anywhere on these paths,
+    even where the map never observed them (which is what lets the arm back out of space that
+    became unseen canopy when the map grew, see
+    :class:`applenbv.planners.base.MotionSafetyConfig`). One per robot (:func:`swept_space`).
+    """
+
+    def __init__(self) -> None:
+        self._paths: list[FloatArray] = []
+
+    def add_path(self, path: ArrayLike) -> None:
+        """Remember ``path`` ``(K, 6)`` (rad); rows are checked at the step it is given with."""
+        rows = np.ascontiguousarray(np.reshape(np.asarray(path, dtype=np.float64), (-1, 6)))
+        if len(rows):
+            self._paths.append(rows)
+
+    @property
+    def paths(self) -> tuple[FloatArray, ...]:
+        """The remembered paths, oldest first."""
+        return tuple(self._paths)
+
+    def __len__(self) -> int:
+        """Paths remembered."""
+        return len(self._paths)
+
+
+_SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()
+
+#: Joint step (rad) at which remembered paths are swept through a perceived world's voxels: the
+#: step at which motion planning re-checks its paths (a quarter of its 1 degree), so a path
+#: retraced is free wherever it was checked.
+SWEPT_STEP_RAD = math.radians(0.25)
+#: Growth (m) of the voxel cubes on each side when the swept and self filters look for what the
+#: arm intersects (sampling a path at :data:`SWEPT_STEP_RAD` leaves gaps far below this).
+SWEPT_TOLERANCE_M = 0.001
+
+
+def swept_space(robot: UR5e) -> SweptSpace:
+    """The :class:`SweptSpace` of ``robot`` (created empty on first use, lives as long as it)."""
+    found = _SWEPT.get(robot)
+    if found is None:
+        found = _SWEPT[robot] = SweptSpace()
+    return found
 
 
 def true_contact_checker(

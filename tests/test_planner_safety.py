@@ -1,0 +1,206 @@
+"""The motion-safety rule: never-observed canopy space is an obstacle, swept cells are empty."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from applenbv import VoxelMap
+from applenbv.episode import run_episode
+from applenbv.pipeline import Estimator
+from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
+from applenbv.planners.gain import GainConfig
+from applenbv.planners.nbv import NbvConfig
+from applenbv.planners.random import RandomConfig
+from applenbv.planners.safety import CanopyRegion, UnseenCanopy, unknown_canopy_centers
+from applenbv.world.robot import UR5e, plan_motion
+from applenbv.world.robot.collision import (
+    CollisionChecker,
+    PerceivedWorld,
+    SweptSpace,
+    swept_space,
+)
+from applenbv.world.specs import resolve_scene
+
+VOXEL_M = 0.01
+
+
+@pytest.fixture
+def client() -> Iterator[int]:
+    cid = p.connect(p.DIRECT)
+    yield cid
+    p.disconnect(cid)
+
+
+def wall_map(x_m: float = 0.5) -> VoxelMap:
+    """A 1 cm map of a 20 x 20 cm wall at ``x = x_m`` seen from the origin: the rays carve the
+    space in front of it, the space behind it stays unknown."""
+    ys, zs = np.meshgrid(np.arange(-0.1, 0.1, 0.005), np.arange(0.4, 0.6, 0.005))
+    points = np.stack([np.full(ys.size, x_m), ys.ravel(), zs.ravel()], axis=1)
+    vmap = VoxelMap(VOXEL_M)
+    vmap.insert_scan(points, np.array([0.0, 0.0, 0.5]), max_range_m=2.0)
+    return vmap
+
+
+def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_voxel() -> None:
+    """Checked against a brute-force distance computation on the wall map."""
+    vmap = wall_map()
+    margin = 0.05
+    cells = unknown_canopy_centers(vmap, margin)
+    occupied = vmap.occupied_centers()
+    keys = vmap.occupied_keys()
+    lo, hi = keys.min(axis=0) - 5, keys.max(axis=0) + 5
+    every = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 3)
+    centres = (every + 0.5) * VOXEL_M
+    nearest = np.array([np.min(np.linalg.norm(occupied - c, axis=1)) for c in centres[::1]])
+    expected = centres[(nearest <= margin + 1e-9) & (vmap.query(centres) == VoxelMap.UNKNOWN)]
+    np.testing.assert_allclose(cells, expected)
+    assert len(cells) > 0
+    # the point queries (a k-d tree) agree with the grid (a distance transform) on every cell
+    canopy = UnseenCanopy(vmap, margin)
+    box_cells = centres + np.random.default_rng(0).uniform(-0.004, 0.004, centres.shape)
+    np.testing.assert_array_equal(
+        canopy.contains(box_cells),
+        (nearest <= margin + 1e-9) & (vmap.query(centres) == VoxelMap.UNKNOWN),
+    )
+    # behind the wall is unseen canopy; in front of it, on a carved ray, is not; nor far away
+    inside = canopy.contains(np.array([[0.53, 0.0, 0.5], [0.47, 0.0, 0.5], [0.8, 0.0, 0.5]]))
+    np.testing.assert_array_equal(inside, [True, False, False])
+    assert CanopyRegion.of(VoxelMap(VOXEL_M), 0.1) is None
+    assert unknown_canopy_centers(VoxelMap(VOXEL_M), 0.1).shape == (0, 3)
+    with pytest.raises(ValueError, match="margin_m"):
+        unknown_canopy_centers(vmap, -0.1)
+    with pytest.raises(ValueError, match="margin_m"):
+        UnseenCanopy(vmap, math.nan)
+    with pytest.raises(ValueError, match="MAX_CANOPY_CELLS"):
+        CanopyRegion.of(vmap, 2.5)  # a 5 m cube around the wall
+
+
+def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
+    estimator = Estimator(VOXEL_M)
+    vmap = wall_map()
+    estimator._map = vmap  # the wall map stands for what the scans built
+    plain = estimator.perceived_obstacles()
+    safe = estimator.perceived_obstacles(unknown_margin_m=0.05)
+    n_occupied = vmap.n_occupied
+    assert len(plain.voxel_centers_in_world) == n_occupied
+    np.testing.assert_array_equal(safe.voxel_centers_in_world[:n_occupied], vmap.occupied_centers())
+    np.testing.assert_array_equal(
+        safe.voxel_centers_in_world[n_occupied:], unknown_canopy_centers(vmap, 0.05)
+    )
+    assert len(safe.voxel_centers_in_world) > n_occupied
+    assert plain.voxel_size_m == VOXEL_M
+    padded = estimator.perceived_obstacles(voxel_padding_m=0.01)
+    assert padded.voxel_size_m == pytest.approx(VOXEL_M + 0.02)
+    with pytest.raises(ValueError, match="margin_m"):
+        estimator.perceived_obstacles(unknown_margin_m=-1.0)
+    with pytest.raises(ValueError, match="voxel_padding_m"):
+        estimator.perceived_obstacles(voxel_padding_m=math.inf)
+
+
+def test_views_in_unseen_canopy_are_recognised() -> None:
+    vmap = wall_map()
+    canopy = UnseenCanopy(vmap, 0.1)
+    looking_x = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # +z -> +x
+    # behind the wall (unknown, next to it), in front of it on a carved ray, far behind it
+    assert canopy.holds_view(np.array([0.56, 0.0, 0.5]), looking_x)
+    assert not canopy.holds_view(np.array([0.3, 0.0, 0.5]), looking_x)
+    assert not canopy.holds_view(np.array([0.8, 0.0, 0.5]), looking_x)
+    # the camera on a carved ray looking down: its wrist (6 and 12 cm above it) is outside the
+    # carved cone but next to the wall, so the view is refused although its camera cell is free
+    looking_down = np.diag([1.0, -1.0, -1.0])
+    camera = np.array([0.45, 0.0, 0.5])
+    assert vmap.query(camera[None])[0] == VoxelMap.FREE
+    assert vmap.query(np.array([[0.45, 0.0, 0.62]]))[0] == VoxelMap.UNKNOWN
+    assert canopy.holds_view(camera, looking_down)
+    assert not UnseenCanopy(VoxelMap(VOXEL_M), 0.1).holds_view(np.zeros(3), looking_x)
+
+
+def test_every_view_planner_config_carries_the_rule() -> None:
+    for config in (NbvConfig(), GainConfig(), RandomConfig()):
+        assert config.safety == MotionSafetyConfig()
+        assert motion_safety_of(config).unknown_margin_m == 0.15
+    assert motion_safety_of(None) == MotionSafetyConfig()
+    off = MotionSafetyConfig(unknown_is_obstacle=False)
+    assert off.unknown_margin_m is None
+    assert "safety" not in GainConfig(safety=off).strategy_settings()
+    with pytest.raises(ValueError, match="canopy_margin_m"):
+        MotionSafetyConfig(canopy_margin_m=-0.01)
+    with pytest.raises(ValueError, match="voxel_padding_m"):
+        MotionSafetyConfig(voxel_padding_m=math.nan)
+    with pytest.raises(ValueError, match="unknown_is_obstacle"):
+        MotionSafetyConfig(unknown_is_obstacle=1)  # type: ignore[arg-type]
+
+
+def test_swept_space_keeps_paths_in_order() -> None:
+    swept = SweptSpace()
+    swept.add_path(np.zeros((3, 6)))
+    swept.add_path(np.zeros((0, 6)))
+    swept.add_path(np.ones((2, 6)))
+    assert len(swept) == 2
+    np.testing.assert_array_equal(swept.paths[1], np.ones((2, 6)))
+
+
+def _block_around_camera(robot: UR5e, q: np.ndarray) -> np.ndarray:
+    """Voxel centres filling a 30 cm cube around the camera at joints ``q``."""
+    camera = robot.world_from_camera(q)[:3, 3]
+    g = np.arange(-0.15, 0.15, VOXEL_M) + VOXEL_M / 2
+    cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.ascontiguousarray(np.round(camera / VOXEL_M) * VOXEL_M + cube)
+
+
+def test_the_arm_backs_out_of_unseen_space_through_the_space_it_swept(client: int) -> None:
+    """The arm moves in while the space is not an obstacle; then that space becomes unseen
+    canopy (a block of voxels around the camera, as when the map grows). Standing in it,
+    the arm can leave only because the path that brought it there is remembered as empty:
+    without the memory the same move back is refused."""
+    robot = UR5e(client)
+    q_out = robot.home_joints.copy()
+    q_in = q_out.copy()
+    q_in[1] += 0.25
+    empty = PerceivedWorld(occupied_voxel_centers=np.zeros((0, 3)), voxel_size_m=VOXEL_M)
+    assert len(swept_space(robot)) == 0
+    assert plan_motion(robot, empty.checker(robot, q_out), q_out, q_in, seed=0).success
+    assert len(swept_space(robot)) == 1
+    block = _block_around_camera(robot, q_in)
+    grown = PerceivedWorld(occupied_voxel_centers=block, voxel_size_m=VOXEL_M)
+    forgetful = PerceivedWorld(
+        occupied_voxel_centers=block, voxel_size_m=VOXEL_M, swept_is_free=False
+    )
+    refused = plan_motion(robot, forgetful.checker(robot, q_in), q_in, q_out, seed=0, timeout_s=0.5)
+    assert not refused.success
+    back = plan_motion(robot, grown.checker(robot, q_in), q_in, q_out, seed=0, timeout_s=0.5)
+    assert back.success, back.reason
+    # only the swept part of the block is dropped (without any self filter)
+    assert 0 < len(grown.checker(robot).voxel_centers) < len(block)
+
+
+def test_only_checkers_of_perception_record_swept_space(client: int) -> None:
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0.copy()
+    q1[0] -= 0.3
+    true_world = CollisionChecker(client, robot, apples=[((2.0, 2.0, 2.0), 0.05)])
+    assert not true_world.record_path(np.stack([q0, q1]))
+    assert plan_motion(robot, true_world, q0, q1, seed=0).success
+    assert len(swept_space(robot)) == 0
+
+
+@pytest.mark.slow
+def test_orchard_moves_avoid_the_branch_they_never_saw() -> None:
+    """On suite:orchard/0 the second move of nbv-gain cut through a branch the map held no
+    voxel of (the diagnosis of the rule); with the rule on, no move touches anything."""
+    scene = resolve_scene("suite:orchard/0")
+    off = GainConfig(safety=MotionSafetyConfig(unknown_is_obstacle=False))
+    unsafe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False, planner_config=off)
+    safe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False)
+    assert unsafe.true_collisions > 0
+    assert safe.true_collisions == 0
+    assert safe.n_moves == 2
