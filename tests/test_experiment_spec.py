@@ -170,7 +170,7 @@ def test_stop_rule_reaches_every_run_and_the_settings() -> None:
     assert spec.settings()["stop"] == "confident"
     assert spec.settings()["confident_width_m"] == spec.confident_width_m
     default = spec_from_args(_parse(["experiment", "--out", "x"]))
-    assert (default.stop, default.confident_width_m) == ("planner", 0.003)
+    assert (default.stop, default.confident_width_m) == ("planner", 0.0085)
     assert {r.stop for r in default.runs()} == {"planner"}
 
 

@@ -37,6 +37,7 @@ import applenbv._argtypes as argtypes
 from applenbv._argtypes import EXIT_FAILURE, EXIT_USAGE, UsageError, prepare_out_dir
 from applenbv._argtypes import ArgumentParser as _Parser
 from applenbv.bench.cli import add_bench_parser
+from applenbv.episode import DEFAULT_CONFIDENT_WIDTH_M
 from applenbv.experiment.cli import add_experiment_parser
 from applenbv.io.commands import add_estimate_parser, add_ros_parser, add_run_arguments
 from applenbv.metrics import (
@@ -106,9 +107,9 @@ def _add_run(subparsers: argparse._SubParsersAction[_Parser]) -> None:
     run.add_argument(
         "--confident-width-mm",
         type=argtypes.positive_float,
-        default=3.0,
-        help="diameter-interval width of --stop confident, mm (default 3; the fit's "
-        "intervals are never narrower than about 2.35 mm)",
+        default=DEFAULT_CONFIDENT_WIDTH_M * 1000.0,
+        help="diameter-interval width of --stop confident, mm (default %(default)g; the fit's "
+        "caliper shape term keeps a 75 mm apple's interval wider than about 6.6 mm)",
     )
     run.add_argument(
         "--seed", type=argtypes.non_negative_int, default=0, help="random seed (default 0)"

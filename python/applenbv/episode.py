@@ -53,7 +53,16 @@ from applenbv.truth import GroundTruth
 if TYPE_CHECKING:
     from applenbv.world.scene import Scene
 
+#: Default width of the 95 % diameter interval below which the confident stop counts an apple
+#: as sized (m). The interval carries the fit's caliper shape term ``1.96 · κ · D`` on each side
+#: (κ = 0.0225: about 6.6 mm of width at D = 75 mm, which more views do not remove), so the
+#: threshold sits above it: 8.5 mm is the smallest width on a 0.5 mm grid that saved 30 % of
+#: the moves when the stop was replayed on suite:orchard-wide's 6-move prefixes (chosen there,
+#: not on suite:orchard, where ``docs/results/orchard-stop`` measures it).
+DEFAULT_CONFIDENT_WIDTH_M = 0.0085
+
 __all__ = [
+    "DEFAULT_CONFIDENT_WIDTH_M",
     "SAFETY_MAX_ATTEMPTS",
     "SAFETY_MAX_MOVES",
     "STAGES",
@@ -107,9 +116,9 @@ class EpisodeConfig:
         seen) applies either way, so "confident" can only end an episode earlier.
     confident_width_m : float
         Width of the 95 % diameter interval (high - low) below which an apple counts as sized
-        (m), default 0.003. It must exceed the floor the fit's uniform-bias term puts under
-        every interval (``2 · 1.96 · 2 · model_error_m`` = 2.35 mm at the default 0.3 mm), or
-        the rule never fires.
+        (m), default :data:`DEFAULT_CONFIDENT_WIDTH_M` (8.5 mm). It must exceed the floor the
+        fit's caliper shape term puts under every interval (``2 · 1.96 · κ · D``, 6.6 mm for a
+        75 mm apple at the default κ = 0.0225), or the rule never fires.
     """
 
     max_views: int | None = None
@@ -121,7 +130,7 @@ class EpisodeConfig:
     planner_config: PlannerConfig | None = None
     planning_world: Literal["perceived", "true"] = "perceived"
     stop: Literal["planner", "confident"] = "planner"
-    confident_width_m: float = 0.003
+    confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -517,7 +526,7 @@ def run_episode(
     observer: ViewObserver | None = None,
     world: WorldLike[Any] | None = None,
     stop: Literal["planner", "confident"] = "planner",
-    confident_width_m: float = 0.003,
+    confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M,
 ) -> EpisodeResult:
     """Run one NBV episode (see :class:`Episode`).
 

@@ -42,12 +42,11 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from applenbv.episode import DEFAULT_CONFIDENT_WIDTH_M
 from applenbv.planners import planner_names
 
 #: The stop rules of a sweep (see the module docstring).
 STOP_RULES: tuple[str, ...] = ("planner", "confident")
-#: Default diameter-interval width of the confident stop (m), as ``applenbv run``'s.
-DEFAULT_CONFIDENT_WIDTH_M = 0.003
 
 __all__ = [
     "DEFAULT_CONFIDENT_WIDTH_M",
