@@ -470,3 +470,20 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     assert oracle.planned_against == [None, None]
     with pytest.raises(ValueError, match="planning_world must be 'perceived' or 'true'"):
         EpisodeConfig(planning_world="both")  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_the_bin_fill_rule_lets_nbv_stop_on_its_own_on_the_seed_scene() -> None:
+    """The seed's 100 points per bin never fill with 1 cm voxel means, so nbv runs until every
+    front bin is visited; with min_bin_fill=0.5 (a bin is full at half the voxel means of a
+    fully seen bin) the planner itself stops sooner, with every apple still found."""
+    scene = _small(seed_scene())
+    seed_rule = run_episode(scene, "nbv", seed=0, keep_images=False)
+    fill = run_episode(
+        scene, "nbv", seed=0, keep_images=False, planner_config=NbvConfig(min_bin_fill=0.5)
+    )
+    assert seed_rule.stop_reason == fill.stop_reason == "planner"
+    assert fill.n_moves < seed_rule.n_moves
+    assert evaluate_episode(fill).recall == 1.0
+    with pytest.raises(ValueError, match="min_bin_fill"):
+        NbvConfig(min_bin_fill=1.5)

@@ -476,3 +476,20 @@ def test_huge_and_boolean_ids_are_named() -> None:
         planner.bin_counts(2**80)
     planner.mark_visited(np.int64(0), np.int64(3))
     assert (0, 3) in planner.visited
+
+
+def test_the_bin_fill_rule_is_checked_and_reported() -> None:
+    """min_bin_fill must be in (0, 1]; it is a setting like any other; without a map the
+    planner cannot measure a bin's fill and says so, changing nothing."""
+    for bad in (0.0, -0.1, 1.01, float("nan")):
+        with pytest.raises(NbvError, match="min_bin_fill"):
+            NbvPlanner(min_bin_fill=bad)
+    planner = NbvPlanner(min_bin_fill=0.5)
+    assert planner.min_bin_fill == 0.5
+    assert planner.settings["min_bin_fill"] == 0.5
+    assert NbvPlanner().min_bin_fill is None
+    sphere = FakeSphere(SEED_APPLES[0], SEED_RADIUS)
+    with pytest.raises(NbvError, match="voxel_map is required by min_bin_fill"):
+        planner.next_view(None, np.zeros((0, 3)), [sphere])
+    assert planner.n_apples == 0
+    assert planner.next_view(VoxelMap(0.01), np.zeros((0, 3)), [sphere]) is not None

@@ -239,13 +239,19 @@ class NbvPlanner:
     Strategies:
 
     - "bins" (the seed's rule): the least-filled front-facing bin (`FRONT_BINS`) not yet
-      visited, over all known apples (ties by count, apple id, bin), skipping bins with at least
-      `min_points_per_bin` points and views whose line of sight to the bin's surface point
-      passes through another apple fitted in this call (skipped for this call only, see
-      `last_blocked`). The map is not read.
+      visited, over all known apples (ties by count, apple id, bin), skipping full bins (below)
+      and views whose line of sight to the bin's surface point passes through another apple
+      fitted in this call (skipped for this call only, see `last_blocked`). The map is not read
+      (only its voxel size, with `min_bin_fill`).
     - "random" (the seed's random-view): a uniformly random eligible bin (unvisited front bin
-      with fewer than `min_points_per_bin` points) of the apples fitted in this call, drawn
-      with a ChaCha8 generator seeded by `seed`. The map is not read.
+      that is not full) of the apples fitted in this call, drawn with a ChaCha8 generator
+      seeded by `seed`. The map is not read (only its voxel size, with `min_bin_fill`).
+
+    A bin is full with `min_points_per_bin` points (the seed's rule), or, with `min_bin_fill`
+    = f, with max(1, ceil(f * 1.5 * (pi r^2 / 4) / s^2)) points: that fraction of the voxel
+    means a fully observed bin holds, for the apple's radius r and the map's voxel size s (a
+    bin is 1/16 of the sphere; a surface crosses 1.5 voxels per s^2 on average). With 1 cm
+    voxels a bin of a 4.5 cm apple holds about 24 means, so the seed's 100 never fills.
     - "gain": every unvisited front-bin view of the fitted apples, views sampled on spheres of
       `roi_radius_range_m` around clusters of apples looking at them, and views of the map's
       frontier (free next to unknown) inside the workspace box are scored by casting
@@ -281,7 +287,8 @@ class NbvPlanner:
         Camera distance from the apple centre for bin views, in `STANDOFF_RANGE_M`; None: the
         distance to `toward_in_world`.
     min_points_per_bin : int
-        A bin with at least this many points counts as seen (default 100).
+        A bin with at least this many points counts as seen (default 100), unless
+        `min_bin_fill` is given.
     seed : int
         Seed of every random choice (default 0).
     hfov_rad, image_aspect, far_m : float
@@ -323,6 +330,10 @@ class NbvPlanner:
         Most cells of the gain grid (default 2**27).
     exploration_ray_stride : int
         The exploration term uses every n-th ray across and down (default 4; 1 = every ray).
+    min_bin_fill : float or None
+        A bin counts as seen once it holds this fraction, in (0, 1], of a fully observed bin's
+        voxel means (above), instead of `min_points_per_bin` points; `next_view` then needs the
+        map (default None).
 
     Raises
     ------
@@ -366,6 +377,7 @@ class NbvPlanner:
         visited_distance_m: float = 0.03,
         max_grid_cells: int = 134217728,
         exploration_ray_stride: int = 4,
+        min_bin_fill: float | None = None,
     ) -> NbvPlanner: ...
     def next_view(
         self, voxel_map: VoxelMap | None, points: npt.ArrayLike, spheres: Sequence[Any]
@@ -376,7 +388,8 @@ class NbvPlanner:
         ----------
         voxel_map : VoxelMap or None
             The occupancy map, read in place (not copied, the GIL is released). Required by
-            "gain"; "bins" and "random" do not read it (None is fine).
+            "gain" and by `min_bin_fill` (its voxel size); "bins" and "random" do not read it
+            otherwise (None is fine).
         points : (N, 3) array_like
             The cloud the spheres were fitted to.
         spheres : sequence
@@ -461,7 +474,10 @@ class NbvPlanner:
         """Where the last "gain" selection's time went ({"grid_ms", "score_ms"}), else None."""
     @property
     def min_points_per_bin(self) -> int:
-        """A bin with at least this many points counts as seen."""
+        """A bin with at least this many points counts as seen (unless `min_bin_fill` is set)."""
+    @property
+    def min_bin_fill(self) -> float | None:
+        """The fraction of a fully observed bin's voxel means at which a bin counts as seen."""
     @property
     def strategy(self) -> str:
         """ "bins", "random" or "gain"."""

@@ -38,6 +38,23 @@ pub const FRONT_BINS: [usize; 8] = [0, 1, 6, 7, 8, 9, 14, 15];
 /// the centre, where the azimuth reference `u` is undefined.
 pub const MIN_HORIZONTAL_M: f64 = 1e-9;
 
+/// Voxels a surface crosses per `s²` of its area, averaged over the surface's orientations: a
+/// plane with unit normal `n` crosses `(|n_x| + |n_y| + |n_z|)` cubes of edge `s` per `s²`, and
+/// the mean of `|n_x|` over all directions is 1/2.
+pub const SURFACE_VOXELS_PER_FACE: f64 = 1.5;
+
+/// The points a fully observed bin of a sphere holds in a map of voxel means: one per voxel its
+/// surface crosses, `1.5 · (π r² / 4) / s²` (a bin is 1/16 of the sphere's area `4π r²`).
+///
+/// The bins' fill rule (`min_bin_fill` of the planner) is a fraction of this. Over a sphere's
+/// 16 bins the mean count of a dense sampling is 0.94–0.97 of it; one bin's count moves by up to
+/// a third with how the grid cuts it (tested), and a real scan fills somewhat less (a voxel that
+/// the surface only grazes is rarely hit).
+pub fn full_bin_points(radius_m: f64, voxel_size_m: f64) -> f64 {
+    SURFACE_VOXELS_PER_FACE * std::f64::consts::PI * radius_m * radius_m
+        / (4.0 * voxel_size_m * voxel_size_m)
+}
+
 /// Whether `bin` (in `0..16`) faces the robot base: its sector centre is within 90° of `u`.
 pub fn is_front_bin(bin: usize) -> bool {
     bin < N_BINS && matches!(bin % N_SECTORS, 0 | 1 | 6 | 7)
@@ -377,5 +394,57 @@ mod tests {
         }
         assert!(bin_indices(&[], C, BASE).unwrap().is_empty());
         assert_eq!(bin_counts(&[], C, BASE).unwrap(), [0; N_BINS]);
+    }
+
+    #[test]
+    fn a_fully_seen_bin_holds_about_full_bin_points_surface_voxels() {
+        // Sample spheres densely (a Fibonacci lattice, ~40 points per voxel face), reduce the
+        // points to one mean per voxel as the map does, and count the means in each bin.
+        use std::collections::HashMap;
+        for (r, s, offset) in [
+            (0.045, 0.01, [0.0031, 0.0077, 0.0052]),
+            (0.035, 0.01, [0.0093, 0.0011, 0.0068]),
+            (0.045, 0.005, [0.0017, 0.0042, 0.0029]),
+        ] {
+            let center = [0.8 + offset[0], -0.07 + offset[1], 0.6 + offset[2]];
+            let f = BinFrame::new(center, BASE).unwrap();
+            let n = (40.0 * 4.0 * std::f64::consts::PI * r * r / (s * s)) as usize;
+            let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            let mut sums: HashMap<[i64; 3], (Vector3<f64>, f64)> = HashMap::new();
+            for i in 0..n {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let rho = (1.0 - z * z).sqrt();
+                let (sin, cos) = (golden * i as f64).sin_cos();
+                let p = Vector3::new(
+                    center[0] + r * rho * cos,
+                    center[1] + r * rho * sin,
+                    center[2] + r * z,
+                );
+                let key = [p.x, p.y, p.z].map(|c| (c / s).floor() as i64);
+                let e = sums.entry(key).or_insert((Vector3::zeros(), 0.0));
+                e.0 += p;
+                e.1 += 1.0;
+            }
+            let mut counts = [0usize; N_BINS];
+            for (sum, k) in sums.values() {
+                counts[f.bin_of(&Point3::from(sum / *k))] += 1;
+            }
+            let expected = full_bin_points(r, s);
+            // How the grid cuts a bin moves its count by up to about a third (measured 0.69-1.25
+            // of the model here); over the sphere's 16 bins the model holds within a few percent
+            // (measured 0.94-0.97: a grazed voxel's mean can fall off the bin's surface).
+            for (bin, &count) in counts.iter().enumerate() {
+                let ratio = count as f64 / expected;
+                assert!(
+                    (0.6..=1.35).contains(&ratio),
+                    "r {r}, s {s}, bin {bin}: {count} voxel means, expected {expected:.1}"
+                );
+            }
+            let mean = counts.iter().sum::<usize>() as f64 / N_BINS as f64 / expected;
+            assert!(
+                (0.9..=1.05).contains(&mean),
+                "r {r}, s {s}: mean ratio {mean}"
+            );
+        }
     }
 }

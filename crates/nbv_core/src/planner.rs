@@ -16,21 +16,29 @@
 //! around the updated centre. An apple that no sphere matched this call keeps its centre, radius
 //! and counts from the last call that saw it.
 //!
+//! A bin is **full** (seen enough; `bins` and `random` skip it) when its count reaches the
+//! apple's threshold: `min_points_per_bin` (the seed's rule, default 100), or, when
+//! `min_bin_fill` = `f` is set, `max(1, ⌈f · 1.5 · (π r² / 4) / s²⌉)` for the apple's radius `r`
+//! and the map's voxel size `s` ([`crate::bins::full_bin_points`]: the voxel means of a fully
+//! observed bin), so the rule means the same at any voxel size and apple size. With 1 cm voxels
+//! a bin of a 4.5 cm apple holds at most about 24 points, so the seed's 100 never fills and
+//! `bins` stops only when every front bin is visited; `min_bin_fill = 0.5` stops it once every
+//! front bin is half seen or visited. The fill rule needs the map (its voxel size).
+//!
 //! # 3. Strategies
 //! **`bins`** (the seed's rule, [`Strategy::Bins`]). Candidates are the front-facing bins
-//! ([`FRONT_BINS`]) of every known apple that are not visited and have fewer than
-//! `min_points_per_bin` points, sorted by count, then apple id, then bin. The first candidate
-//! whose view has a clear line of sight is returned and marked visited. Line of sight: the
-//! segment from the camera position to the bin's surface point `c + r·v` must not pass through
-//! the ball of another apple fitted in this call (parry ray casts against [`Ball`]s; apples not
-//! fitted this call are not obstacles, since their fit is the stale one), and the camera must not
-//! lie inside its own apple. A blocked candidate is skipped for this call only — it is *not*
+//! ([`FRONT_BINS`]) of every known apple that are not visited and not full (§2), sorted by
+//! count, then apple id, then bin. The first candidate whose view has a clear line of sight is
+//! returned and marked visited. Line of sight: the segment from the camera position to the
+//! bin's surface point `c + r·v` must not pass through the ball of another apple fitted in this
+//! call (parry ray casts against [`Ball`]s; apples not fitted this call are not obstacles, since
+//! their fit is the stale one), and the camera must not lie inside its own apple. A blocked candidate is skipped for this call only — it is *not*
 //! marked visited, because the next fit may move the blocking apple — and is listed in
 //! [`NbvPlanner::last_blocked`]. `None` when no candidate is left. The view's score is the bin's
-//! point count (smallest wins). The map is not read.
+//! point count (smallest wins). The map is not read (only its voxel size, by `min_bin_fill`).
 //!
 //! **`random`** (the seed's `random-view`, [`Strategy::Random`]). Candidates are the unvisited
-//! front bins with fewer than `min_points_per_bin` points of the apples fitted in this call, in
+//! front bins that are not full (§2) of the apples fitted in this call, in
 //! (apple id, bin) order; one is drawn uniformly (`ChaCha8Rng` seeded with `seed` when the
 //! planner is made, advanced by every draw), marked visited and returned; no line-of-sight
 //! check. `None` when no candidate is left. The score is the draw's probability `1 / n`.
@@ -159,7 +167,7 @@ use rayon::prelude::*;
 
 pub use gain::{cell, OccupancySource, LABEL_APPLE, LABEL_OTHER};
 
-use crate::bins::{check_bin, BinFrame, FRONT_BINS, N_BINS};
+use crate::bins::{check_bin, full_bin_points, BinFrame, FRONT_BINS, N_BINS};
 use crate::error::{check_finite3, check_positive};
 use crate::views::{
     view_for_bin, ReachLimits, View, ViewSettings, DEFAULT_MIN_Z_M, DEFAULT_REACH_M,
@@ -378,8 +386,12 @@ impl Workspace {
 pub struct PlannerConfig {
     /// Views (standoff, clamps) and the bins' azimuth reference.
     pub view: ViewSettings,
-    /// A bin with at least this many points is considered seen (`bins`, `random`).
+    /// A bin with at least this many points is considered seen (`bins`, `random`), unless
+    /// `min_bin_fill` is set.
     pub min_points_per_bin: u64,
+    /// When set, a bin is seen once it holds this fraction (in `(0, 1]`) of a fully observed
+    /// bin's voxel means, instead of `min_points_per_bin` points (module docs, §2).
+    pub min_bin_fill: Option<f64>,
     /// How candidates are scored.
     pub strategy: Strategy,
     /// Seed of every random choice (`random` draws, `gain` candidates).
@@ -412,6 +424,7 @@ impl PlannerConfig {
         Ok(Self {
             view: ViewSettings::new(toward_in_world, standoff_m, limits)?,
             min_points_per_bin,
+            min_bin_fill: None,
             strategy: Strategy::Bins,
             seed: 0,
             camera: CameraModel::default(),
@@ -448,6 +461,14 @@ impl PlannerConfig {
     /// # Errors
     /// [`NbvError::InvalidArgument`] naming the first bad field as the Python keyword spells it.
     pub fn validate(&self) -> Result<()> {
+        if let Some(f) = self.min_bin_fill {
+            if !(f > 0.0 && f <= 1.0) {
+                return Err(NbvError::invalid(
+                    "min_bin_fill",
+                    format!("must be in (0, 1] or None, got {f}"),
+                ));
+            }
+        }
         let c = &self.camera;
         if !(c.hfov_rad > 0.0 && c.hfov_rad < std::f64::consts::PI) {
             return Err(NbvError::invalid(
@@ -695,6 +716,14 @@ impl NbvPlanner {
         if let Some(map) = map {
             check_positive("voxel_map.voxel_size_m", map.voxel_size_m())?;
         }
+        let voxel_size_m = map.map(OccupancySource::voxel_size_m);
+        if self.config.min_bin_fill.is_some() && voxel_size_m.is_none() {
+            return Err(NbvError::invalid(
+                "voxel_map",
+                "is required by min_bin_fill (a bin's fill is measured in voxels of the map), \
+                 got None",
+            ));
+        }
         let toward = self.config.view.toward_in_world;
         // Bin frames first: they can fail (toward directly above a centre) before any state moves.
         let frames = spheres
@@ -733,8 +762,8 @@ impl NbvPlanner {
         }
         let outcome =
             match (self.config.strategy, map) {
-                (Strategy::Bins, _) => self.select_bins(&apples, &assignment)?,
-                (Strategy::Random, _) => self.select_random(&apples, &assignment)?,
+                (Strategy::Bins, _) => self.select_bins(&apples, &assignment, voxel_size_m)?,
+                (Strategy::Random, _) => self.select_random(&apples, &assignment, voxel_size_m)?,
                 (Strategy::Gain, Some(map)) => self.select_gain(map, &apples, &assignment)?,
                 (Strategy::Gain, None) => return Err(NbvError::invalid(
                     "voxel_map",
@@ -762,13 +791,29 @@ impl NbvPlanner {
         self.visited_positions.push(view.position);
     }
 
+    /// The count at which a bin of an apple of `radius_m` is full (module docs, §2);
+    /// `voxel_size_m` is `Some` whenever `min_bin_fill` is set (checked by `select`).
+    fn full_bin_count(&self, radius_m: f64, voxel_size_m: Option<f64>) -> u64 {
+        match (self.config.min_bin_fill, voxel_size_m) {
+            // A float-to-int `as` saturates: a huge apple in tiny voxels gives u64::MAX.
+            (Some(fill), Some(s)) => (fill * full_bin_points(radius_m, s)).ceil().max(1.0) as u64,
+            _ => self.config.min_points_per_bin,
+        }
+    }
+
     /// `bins` (module docs, §3).
-    fn select_bins(&self, apples: &[Apple], assignment: &[usize]) -> Result<Outcome> {
+    fn select_bins(
+        &self,
+        apples: &[Apple],
+        assignment: &[usize],
+        voxel_size_m: Option<f64>,
+    ) -> Result<Outcome> {
         let mut keys: Vec<(u64, usize, usize)> = Vec::new();
         for (id, apple) in apples.iter().enumerate() {
+            let full = self.full_bin_count(apple.radius, voxel_size_m);
             for &bin in &FRONT_BINS {
                 let count = apple.counts[bin];
-                if count < self.config.min_points_per_bin && !self.visited.contains(&(id, bin)) {
+                if count < full && !self.visited.contains(&(id, bin)) {
                     keys.push((count, id, bin));
                 }
             }
@@ -832,10 +877,16 @@ impl NbvPlanner {
     }
 
     /// `random` (module docs, §3).
-    fn select_random(&self, apples: &[Apple], assignment: &[usize]) -> Result<Outcome> {
-        let min_points = self.config.min_points_per_bin;
+    fn select_random(
+        &self,
+        apples: &[Apple],
+        assignment: &[usize],
+        voxel_size_m: Option<f64>,
+    ) -> Result<Outcome> {
         let keys = self.fitted_bins(assignment, |id, bin| {
-            apples.get(id).is_some_and(|a| a.counts[bin] < min_points)
+            apples
+                .get(id)
+                .is_some_and(|a| a.counts[bin] < self.full_bin_count(a.radius, voxel_size_m))
         });
         let mut rng = self.rng.clone();
         let p = 1.0 / keys.len().max(1) as f64;

@@ -36,6 +36,7 @@ def core_settings(
     *,
     standoff_m: float | None,
     min_points_per_bin: int,
+    min_bin_fill: float | None = None,
 ) -> dict[str, object]:
     """The keywords of :class:`applenbv.NbvPlanner` that come from the robot, the camera, the
     seed and the reach model (the strategy's own settings are added by the caller)."""
@@ -46,6 +47,7 @@ def core_settings(
         "min_z_m": reach.min_z_m,
         "standoff_m": standoff_m,
         "min_points_per_bin": min_points_per_bin,
+        "min_bin_fill": min_bin_fill,
         "seed": int(context.seed),
         "hfov_rad": float(context.hfov_rad),
         "image_aspect": float(context.image_aspect),

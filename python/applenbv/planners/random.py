@@ -120,5 +120,6 @@ def random_view_planner(context: PlannerContext, config: NbvConfig) -> Planner:
         config.reach,
         standoff_m=config.standoff_m,
         min_points_per_bin=config.min_points_per_bin,
+        min_bin_fill=config.min_bin_fill,
     )
     return CoreStrategyPlanner("random-view", "random", settings, config.safety)

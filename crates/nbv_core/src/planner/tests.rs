@@ -143,3 +143,105 @@ fn the_default_workspace_is_in_front_of_the_shoulder() {
     assert!((ws.max()[0] - 1.2).abs() < 1e-12);
     assert!((ws.max()[2] - (0.1625 + 0.8)).abs() < 1e-12);
 }
+
+/// A map with nothing observed: only its voxel size matters to the bins' fill rule.
+struct EmptyMap(f64);
+
+impl OccupancySource for EmptyMap {
+    fn voxel_size_m(&self) -> f64 {
+        self.0
+    }
+
+    fn for_each_observed(
+        &self,
+        _f: &mut dyn FnMut(crate::voxel_map::VoxelKey, crate::voxel_map::VoxelState, u8),
+    ) {
+    }
+}
+
+/// `n` points on the surface of the sphere at `center` (radius `r`) in the middle of `bin`.
+fn points_in_bin(center: [f64; 3], r: f64, bin: usize, n: usize) -> Vec<Point3<f64>> {
+    let frame = BinFrame::new(center, [0.0; 3]).unwrap();
+    let d = frame.direction(bin).unwrap().into_inner();
+    (0..n).map(|_| Point3::from(center) + d * r).collect()
+}
+
+#[test]
+fn the_fill_rule_counts_a_bin_full_at_its_fraction_of_a_fully_seen_bin() {
+    // r = 4.5 cm at 1 cm: a fully seen bin holds 1.5 * pi * 0.045^2 / 4 / 0.01^2 = 23.86 voxel
+    // means, so with min_bin_fill = 0.5 a bin is full at ceil(11.93) = 12 points; at 5 mm, 48.
+    let (center, r) = ([0.8, -0.07, 0.6], 0.045);
+    assert!((full_bin_points(r, 0.01) - 23.856).abs() < 1e-3);
+    for (voxel_m, full) in [(0.01, 12usize), (0.005, 48)] {
+        for strategy in [Strategy::Bins, Strategy::Random] {
+            let mut config = PlannerConfig::ur5e().unwrap().with_strategy(strategy);
+            config.min_bin_fill = Some(0.5);
+            let mut with_fill = NbvPlanner::new(config).unwrap();
+            config.min_bin_fill = None;
+            let mut seed_rule = NbvPlanner::new(config).unwrap();
+            // Every front bin holds `full` points but bin 0, which holds one fewer.
+            let mut points = Vec::new();
+            for &bin in &FRONT_BINS {
+                let n = if bin == 0 { full - 1 } else { full };
+                points.extend(points_in_bin(center, r, bin, n));
+            }
+            let inliers: Vec<i64> = (0..points.len() as i64).collect();
+            let sphere = SphereObservation {
+                center,
+                radius: r,
+                inlier_indices: &inliers,
+            };
+            let map = EmptyMap(voxel_m);
+            let view = with_fill
+                .next_view(Some(&map), &points, &[sphere])
+                .unwrap()
+                .expect("bin 0 is one point short of full");
+            assert_eq!(view.bin, Some(0), "{strategy:?} at {voxel_m} m");
+            assert!(
+                with_fill
+                    .next_view(Some(&map), &points, &[sphere])
+                    .unwrap()
+                    .is_none(),
+                "every other front bin is full: the planner stops"
+            );
+            // The seed's 100 points never fill: the other seven bins are still offered.
+            let mut offered = 0;
+            while seed_rule
+                .next_view(Some(&map), &points, &[sphere])
+                .unwrap()
+                .is_some()
+            {
+                offered += 1;
+            }
+            assert_eq!(offered, 8);
+        }
+    }
+}
+
+#[test]
+fn the_fill_rule_needs_a_map_and_a_fraction_in_the_unit_interval() {
+    let mut config = PlannerConfig::ur5e().unwrap();
+    for bad in [0.0, -0.5, 1.5, f64::NAN, f64::INFINITY] {
+        config.min_bin_fill = Some(bad);
+        let err = NbvPlanner::new(config).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("min_bin_fill must be in (0, 1]"),
+            "{err}"
+        );
+    }
+    config.min_bin_fill = Some(1.0);
+    let mut p = NbvPlanner::new(config).unwrap();
+    let sphere = SphereObservation {
+        center: [0.8, -0.07, 0.6],
+        radius: 0.05,
+        inlier_indices: &[],
+    };
+    let err = p.next_view(None, &[], &[sphere]).unwrap_err();
+    assert!(
+        err.to_string()
+            .starts_with("voxel_map is required by min_bin_fill"),
+        "{err}"
+    );
+    assert_eq!(p.n_apples(), 0, "a rejected call changes nothing");
+}

@@ -545,7 +545,7 @@ impl NbvPlanner {
             exploration_weight = None, min_gain = None, roi_views_per_apple = None,
             roi_radius_range_m = None, cluster_distance_m = None, frontier_views = None,
             frontier_standoff_m = None, clearance_m = None, visited_distance_m = None,
-            max_grid_cells = None, exploration_ray_stride = None
+            max_grid_cells = None, exploration_ray_stride = None, min_bin_fill = None
         ),
         text_signature = "(strategy='bins', *, toward_in_world=None, shoulder_in_world=None, \
             reach_m=0.8, min_z_m=0.2, standoff_m=None, min_points_per_bin=100, seed=0, \
@@ -555,7 +555,7 @@ impl NbvPlanner {
             exploration_weight=0.001, min_gain=2.0, roi_views_per_apple=32, \
             roi_radius_range_m=(0.25, 0.5), cluster_distance_m=0.1, frontier_views=24, \
             frontier_standoff_m=0.3, clearance_m=0.03, visited_distance_m=0.03, \
-            max_grid_cells=134217728, exploration_ray_stride=4)"
+            max_grid_cells=134217728, exploration_ray_stride=4, min_bin_fill=None)"
     )]
     // One keyword per setting, read in one place: the length is the list of settings.
     #[allow(clippy::too_many_arguments, clippy::too_many_lines)]
@@ -590,6 +590,7 @@ impl NbvPlanner {
         visited_distance_m: Option<&Bound<'_, PyAny>>,
         max_grid_cells: Option<&Bound<'_, PyAny>>,
         exploration_ray_stride: Option<&Bound<'_, PyAny>>,
+        min_bin_fill: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let strategy = match given(strategy) {
             None => Strategy::Bins,
@@ -618,6 +619,7 @@ impl NbvPlanner {
         let mut config =
             guarded(|| PlannerConfig::new(toward, shoulder, reach, min_z, standoff, min_points))?;
         config.strategy = strategy;
+        config.min_bin_fill = optional_scalar(min_bin_fill, "min_bin_fill")?;
         config.seed = given(seed).map_or(Ok(0), |o| count_arg(o, "seed", u64::MAX >> 1))?;
         let c = &mut config.camera;
         c.hfov_rad = scalar_or(hfov_rad, "hfov_rad", c.hfov_rad)?;
@@ -918,6 +920,13 @@ impl NbvPlanner {
         self.with(py, |p| p.config().min_points_per_bin)
     }
 
+    /// The fraction of a fully observed bin's voxel means at which a bin counts as seen, or None
+    /// (then `min_points_per_bin` decides).
+    #[getter]
+    fn min_bin_fill(&self, py: Python<'_>) -> Option<f64> {
+        self.with(py, |p| p.config().min_bin_fill)
+    }
+
     /// The strategy's name.
     #[getter]
     fn strategy(&self, py: Python<'_>) -> &'static str {
@@ -937,6 +946,7 @@ impl NbvPlanner {
         d.set_item("min_z_m", limits.min_z_m())?;
         d.set_item("standoff_m", c.view.standoff_m)?;
         d.set_item("min_points_per_bin", c.min_points_per_bin)?;
+        d.set_item("min_bin_fill", c.min_bin_fill)?;
         d.set_item("seed", c.seed)?;
         d.set_item("hfov_rad", c.camera.hfov_rad)?;
         d.set_item("image_aspect", c.camera.image_aspect)?;
