@@ -47,9 +47,10 @@ pub const SURFACE_VOXELS_PER_FACE: f64 = 1.5;
 /// surface crosses, `1.5 · (π r² / 4) / s²` (a bin is 1/16 of the sphere's area `4π r²`).
 ///
 /// The bins' fill rule (`min_bin_fill` of the planner) is a fraction of this. Over a sphere's
-/// 16 bins the mean count of a dense sampling is 0.94–0.97 of it; one bin's count moves by up to
-/// a third with how the grid cuts it (tested), and a real scan fills somewhat less (a voxel that
-/// the surface only grazes is rarely hit).
+/// 16 bins the mean count of a dense sampling is 0.94–0.97 of it, one bin's 0.69–1.25 with how
+/// the grid cuts it (the test `a_fully_seen_bin_holds_about_full_bin_points_surface_voxels`
+/// bounds and prints both); a real scan fills somewhat less (a voxel that the surface only
+/// grazes is rarely hit).
 pub fn full_bin_points(radius_m: f64, voxel_size_m: f64) -> f64 {
     SURFACE_VOXELS_PER_FACE * std::f64::consts::PI * radius_m * radius_m
         / (4.0 * voxel_size_m * voxel_size_m)
@@ -441,6 +442,14 @@ mod tests {
                 );
             }
             let mean = counts.iter().sum::<usize>() as f64 / N_BINS as f64 / expected;
+            let (lo, hi) = counts
+                .iter()
+                .fold((f64::INFINITY, 0.0_f64), |(lo, hi), &c| {
+                    let ratio = c as f64 / expected;
+                    (lo.min(ratio), hi.max(ratio))
+                });
+            // The numbers the docs quote (`cargo test --release --lib full_bin -- --nocapture`).
+            eprintln!("r {r}, s {s}: mean ratio {mean:.3}, bins {lo:.2}-{hi:.2}");
             assert!(
                 (0.9..=1.05).contains(&mean),
                 "r {r}, s {s}: mean ratio {mean}"
