@@ -472,6 +472,40 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
         EpisodeConfig(planning_world="both")  # type: ignore[arg-type]
 
 
+def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_falls_back() -> None:
+    """With ``preferred_canopy_margin_m``, each move is first planned with the larger unseen
+    canopy (more obstacle cells); only a move that finds no way there is planned again with
+    ``canopy_margin_m``. The record says which margin the move was made with, and its IK and
+    motion times add up every attempt; a view that fails in both is handed back."""
+    safety = MotionSafetyConfig(canopy_margin_m=0.15, preferred_canopy_margin_m=0.3)
+    assert safety.planning_margins_m == (0.3, 0.15)
+    config = EpisodeConfig(planner_config=NbvConfig(safety=safety))
+    # request 0: move 1 in the larger canopy (fails), 1: move 1 again (reached), 2: move 2 in
+    # the larger canopy (reached), 3 and 4: move 3 in both (both fail), 5: move 4 (reached)
+    world = FakeWorld(APPLES, fail={0, 3, 4})
+    planner = ScriptedPlanner(POSITIONS[:4])
+    result = Episode(_scene(), planner, config=config, world=world).run()
+    margins = [(v.reached, v.planning_margin_m) for v in result.views]
+    assert margins == [(True, None), (True, 0.15), (True, 0.3), (False, 0.15), (True, 0.3)]
+    assert world.n_requests == 6
+    larger, smaller = world.planned_against[0], world.planned_against[1]
+    assert isinstance(larger, PerceivedObstacles)
+    assert isinstance(smaller, PerceivedObstacles)
+    assert len(larger.voxel_centers_in_world) > len(smaller.voxel_centers_in_world)
+    assert (result.views[1].times.ik_ms, result.views[1].times.motion_ms) == (3.5, 3.0)
+    assert len(planner.unreachable) == 1
+    assert result.views[3].to_json()["planning_margin_m"] == 0.15
+    # one margin only: the default, the preferred margin equal to it, or no unseen canopy
+    assert MotionSafetyConfig().planning_margins_m == (0.15,)
+    assert MotionSafetyConfig(preferred_canopy_margin_m=0.15).planning_margins_m == (0.15,)
+    off = MotionSafetyConfig(unknown_is_obstacle=False, preferred_canopy_margin_m=0.3)
+    assert off.planning_margins_m == (None,)
+    with pytest.raises(ValueError, match="preferred_canopy_margin_m must be None or"):
+        MotionSafetyConfig(preferred_canopy_margin_m=0.1)
+    with pytest.raises(ValueError, match="preferred_canopy_margin_m"):
+        MotionSafetyConfig(preferred_canopy_margin_m=float("nan"))
+
+
 @pytest.mark.slow
 def test_the_bin_fill_rule_lets_nbv_stop_on_its_own_on_the_seed_scene() -> None:
     """The seed's 100 points per bin never fill with 1 cm voxel means, so nbv runs until every

@@ -397,10 +397,34 @@ class _Runner:
             if request is None:
                 return "planner"
             attempts += 1
+            move, margin = self._move_to(request, times)
+            if move.success:
+                self.n_moves += 1
+                errors = (float(move.position_error_m), float(move.angle_error_rad))
+                self._scan_and_record(
+                    request, "move", times, errors, int(move.true_collisions), margin
+                )
+            else:
+                self.estimator.mark_unreachable(request)
+                record = self._record(
+                    request, "move", times, reached=False, reason=move.reason, margin=margin
+                )
+                self._notify(record, None)
+
+    def _move_to(
+        self, request: ViewRequest, times: dict[str, float]
+    ) -> tuple[MoveLike, float | None]:
+        """Move to ``request``: planned against the perceived world with each canopy margin of
+        the motion safety (:attr:`MotionSafetyConfig.planning_margins_m`) in turn until one
+        finds a way, or against the true world. Returns the last move and its margin; adds
+        the IK and motion times of every attempt to ``times``."""
+        safety = self.episode.motion_safety
+        margins = safety.planning_margins_m if self.cfg.planning_world == "perceived" else (None,)
+        times["ik_ms"] = times["motion_ms"] = 0.0
+        for margin in margins:
             obstacles = (
                 self.estimator.perceived_obstacles(
-                    unknown_margin_m=self.episode.motion_safety.unknown_margin_m,
-                    voxel_padding_m=self.episode.motion_safety.voxel_padding_m,
+                    unknown_margin_m=margin, voxel_padding_m=safety.voxel_padding_m
                 )
                 if self.cfg.planning_world == "perceived"
                 else None
@@ -408,16 +432,11 @@ class _Runner:
             move: MoveLike = self.world.move_camera_to(
                 request.position, request.world_from_camera, planning_world=obstacles
             )
-            times["ik_ms"] = float(move.ik_ms)
-            times["motion_ms"] = float(move.motion_ms)
+            times["ik_ms"] += float(move.ik_ms)
+            times["motion_ms"] += float(move.motion_ms)
             if move.success:
-                self.n_moves += 1
-                errors = (float(move.position_error_m), float(move.angle_error_rad))
-                self._scan_and_record(request, "move", times, errors, int(move.true_collisions))
-            else:
-                self.estimator.mark_unreachable(request)
-                record = self._record(request, "move", times, reached=False, reason=move.reason)
-                self._notify(record, None)
+                break
+        return move, margin
 
     def _scan_and_record(
         self,
@@ -426,6 +445,7 @@ class _Runner:
         times: dict[str, float],
         errors: tuple[float, float],
         true_collisions: int = 0,
+        margin: float | None = None,
     ) -> None:
         render_start = time.perf_counter()
         frame = self.world.render()
@@ -448,6 +468,7 @@ class _Runner:
             n_points_added=update.n_points_added,
             errors=errors,
             true_collisions=true_collisions,
+            margin=margin,
         )
         self._notify(record, scan)
 
@@ -463,6 +484,7 @@ class _Runner:
         n_points_added: int = 0,
         errors: tuple[float, float] = (float("nan"), float("nan")),
         true_collisions: int = 0,
+        margin: float | None = None,
     ) -> ViewRecord:
         target = request.target
         record = ViewRecord(
@@ -484,6 +506,7 @@ class _Runner:
             position_error_m=errors[0],
             angle_error_rad=errors[1],
             true_collisions=true_collisions,
+            planning_margin_m=margin,
         )
         self.views.append(record)
         return record

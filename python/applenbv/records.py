@@ -89,6 +89,11 @@ class ViewRecord:
     true_collisions : int
         Contacts of the executed path with the true world (apples, branches): the arm planned
         against what it perceived, and this is what it hit; 0 for a failed move.
+    planning_margin_m : float or None
+        The unseen-canopy margin (m) of the planning world the move was last planned with (the
+        one that found a way, for a reached move; see
+        :attr:`applenbv.planners.base.MotionSafetyConfig.planning_margins_m`); None for the
+        start scan and for a planning world without unseen canopy.
     """
 
     index: int
@@ -109,6 +114,7 @@ class ViewRecord:
     position_error_m: float = float("nan")
     angle_error_rad: float = float("nan")
     true_collisions: int = 0
+    planning_margin_m: float | None = None
 
     def to_json(self) -> dict[str, object]:
         """The record as a JSON-ready dict (the ``views`` entries of result.json)."""
@@ -134,4 +140,5 @@ class ViewRecord:
             "position_error_m": self.position_error_m,
             "angle_error_rad": self.angle_error_rad,
             "true_collisions": self.true_collisions,
+            "planning_margin_m": self.planning_margin_m,
         }

@@ -34,6 +34,7 @@ from applenbv.experiment.spec import (
     parse_ints,
     parse_scenes,
 )
+from applenbv.planners.options import parse_option
 
 __all__ = ["CAMERA_PRESETS", "add_experiment_parser", "run_experiment_command", "spec_from_args"]
 
@@ -111,6 +112,15 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=1000.0 * DEFAULT_CONFIDENT_WIDTH_M,
         help="diameter-interval width of --stop confident, mm (default %(default)g)",
     )
+    parser.add_argument(
+        "--planner-option",
+        action="append",
+        default=[],
+        metavar="PLANNER:KEY=VALUE",
+        help="set one setting of a planner's config in every run of that planner, e.g. "
+        "nbv:min_bin_fill=0.5 or nbv:safety.canopy_margin_m=0.2 (dotted keys reach nested "
+        "settings); repeatable; recorded in experiment.json",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument(
         "--workers",
@@ -181,6 +191,7 @@ def spec_from_args(args: argparse.Namespace) -> ExperimentSpec:
         cache_dir=args.cache_dir,
         stop=args.stop,
         confident_width_m=args.confident_width_mm / 1000.0,
+        planner_options=tuple(parse_option(text) for text in args.planner_option),
     )
 
 

@@ -19,10 +19,8 @@ view count.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import traceback
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +29,7 @@ import numpy.typing as npt
 
 from applenbv.control import control_reference
 from applenbv.episode import Episode, EpisodeConfig, EpisodeResult, with_camera_size
-from applenbv.experiment.spec import RunSpec, is_generated
+from applenbv.experiment.spec import RunSpec, is_generated, planner_config_for
 from applenbv.experiment.tables import Row
 from applenbv.metrics import (
     MEAN_FIELDS,
@@ -41,7 +39,6 @@ from applenbv.metrics import (
     evaluate_estimates,
 )
 from applenbv.pipeline import AppleEstimate, Estimator
-from applenbv.planners import PlannerConfig, RandomConfig, planner_config_type
 from applenbv.protocols import ScanLike
 from applenbv.records import STAGES, ViewRecord
 from applenbv.truth import GroundTruth
@@ -61,18 +58,6 @@ __all__ = [
     "planner_config_for",
     "run_key_values",
 ]
-
-
-def planner_config_for(planner: str, views: Sequence[int]) -> PlannerConfig | None:
-    """The planner settings of a sweep: the defaults, with ``random`` allowed ``max(views)``.
-
-    Returns ``None`` (the planner's defaults) for every planner but ``random``.
-    """
-    if planner_config_type(planner) is not RandomConfig:
-        return None
-    default = RandomConfig()
-    most = max(views) if views else 0
-    return default if most <= default.moves else dataclasses.replace(default, moves=most)
 
 
 def build_scene(
@@ -253,6 +238,7 @@ def _view_rows(run: RunSpec, result: EpisodeResult) -> list[Row]:
             n_occupied=view.n_occupied,
             n_spheres=view.n_spheres,
             collisions=view.true_collisions,
+            planning_margin_m=view.planning_margin_m,
         )
         for stage in STAGES:
             row[f"{stage}_ms"] = getattr(view.times, f"{stage}_ms")
@@ -329,7 +315,7 @@ def _execute(run: RunSpec, start: float) -> RunOutcome:
         seed=run.seed,
         voxel_size_m=run.voxel_size_m,
         keep_images=True,
-        planner_config=planner_config_for(run.planner, run.views),
+        planner_config=planner_config_for(run.planner, run.views, run.planner_options),
         stop="confident" if run.stop == "confident" else "planner",
         confident_width_m=run.confident_width_m,
     )

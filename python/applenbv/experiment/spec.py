@@ -37,13 +37,16 @@ Leaf density
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from applenbv.episode import DEFAULT_CONFIDENT_WIDTH_M
-from applenbv.planners import planner_names
+from applenbv.planners import PlannerConfig, RandomConfig, planner_config_type, planner_names
+from applenbv.planners.options import with_options
 
 #: The stop rules of a sweep (see the module docstring).
 STOP_RULES: tuple[str, ...] = ("planner", "confident")
@@ -57,6 +60,7 @@ __all__ = [
     "parse_floats",
     "parse_ints",
     "parse_scenes",
+    "planner_config_for",
 ]
 
 #: ``(planner, views, scene, leaf_density, seed)``: the identity of a trial (a ``trials.csv`` row).
@@ -177,6 +181,31 @@ def parse_floats(text: str, name: str) -> tuple[float, ...]:
     return tuple(sorted(set(values)))
 
 
+def planner_config_for(
+    planner: str, views: Sequence[int], options: Sequence[tuple[str, str]] = ()
+) -> PlannerConfig | None:
+    """The planner settings of a sweep: the defaults, with ``random`` allowed ``max(views)``,
+    then ``options`` (``(key, value text)``, :func:`applenbv.planners.options.with_options`).
+
+    Returns ``None`` (the planner's defaults) for every planner but ``random`` when there are no
+    options.
+
+    Raises
+    ------
+    ValueError
+        If an option names no setting of the planner's config or its value is rejected.
+    """
+    config: PlannerConfig | None = None
+    config_type = planner_config_type(planner)
+    if config_type is RandomConfig:
+        default = RandomConfig()
+        most = max(views) if views else 0
+        config = default if most <= default.moves else dataclasses.replace(default, moves=most)
+    if not options:
+        return config
+    return with_options(config if config is not None else config_type(), options)
+
+
 def is_generated(scene: str) -> bool:
     """Whether a scene spec is ``generated:N`` (the only kind whose leaf density can vary)."""
     return _GENERATED.match(scene) is not None and "-" not in scene
@@ -210,6 +239,9 @@ class RunSpec:
         The episode's stop rule (``"planner"`` or ``"confident"``).
     confident_width_m : float
         Diameter-interval width of the confident stop (m).
+    planner_options : tuple of (str, str)
+        ``(key, value text)`` settings of this run's planner config
+        (:func:`applenbv.planners.options.with_options`), in order; default none.
     """
 
     planner: str
@@ -223,6 +255,7 @@ class RunSpec:
     cache_dir: str | None = None
     stop: str = "planner"
     confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M
+    planner_options: tuple[tuple[str, str], ...] = ()
 
     @property
     def max_views(self) -> int:
@@ -275,6 +308,12 @@ class ExperimentSpec:
     confident_width_m : float
         Diameter-interval width of the confident stop (m), finite and ``> 0``; default
         :data:`DEFAULT_CONFIDENT_WIDTH_M`.
+    planner_options : tuple of (str, str, str)
+        ``(planner, key, value text)`` settings applied to a planner's config in every run of
+        that planner (``--planner-option PLANNER:KEY=VALUE``, see
+        :mod:`applenbv.planners.options`), in order; default none. Checked here against the
+        planner's config. The control reference of the coverage metrics always uses the
+        default :class:`~applenbv.planners.ControlConfig`.
     """
 
     scenes: tuple[str, ...]
@@ -289,6 +328,7 @@ class ExperimentSpec:
     cache_dir: str | None = None
     stop: str = "planner"
     confident_width_m: float = DEFAULT_CONFIDENT_WIDTH_M
+    planner_options: tuple[tuple[str, str, str], ...] = ()
 
     def __post_init__(self) -> None:
         """Check the grid."""
@@ -324,8 +364,35 @@ class ExperimentSpec:
         width = self.confident_width_m
         if isinstance(width, bool) or not (math.isfinite(width) and width > 0.0):
             raise ValueError(f"confident_width_m: expected a finite number > 0, got {width!r}")
+        self._check_planner_options()
         object.__setattr__(self, "views", tuple(sorted(set(self.views))))
         object.__setattr__(self, "leaf_densities", tuple(sorted(set(self.leaf_densities))))
+
+    def _check_planner_options(self) -> None:
+        options = tuple(tuple(o) for o in self.planner_options)
+        seen: set[tuple[str, str]] = set()
+        for option in options:
+            if len(option) != 3 or not all(isinstance(part, str) and part for part in option):
+                raise ValueError(
+                    f"planner_options: expected (planner, key, value) strings, got {option!r}"
+                )
+            planner, key, _ = option
+            if planner not in self.planners:
+                raise ValueError(
+                    f"planner_options: {planner!r} is not one of the planners of this sweep "
+                    f"({', '.join(self.planners)})"
+                )
+            if (planner, key) in seen:
+                raise ValueError(f"planner_options: {planner}:{key} is given twice")
+            seen.add((planner, key))
+        object.__setattr__(self, "planner_options", options)
+        for planner in self.planners:
+            # raises ValueError naming the option when the planner's config rejects it
+            planner_config_for(planner, self.views, self.options_of(planner))
+
+    def options_of(self, planner: str) -> tuple[tuple[str, str], ...]:
+        """The ``(key, value text)`` options of ``planner``, in order."""
+        return tuple((key, value) for name, key, value in self.planner_options if name == planner)
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -366,17 +433,23 @@ class ExperimentSpec:
                 cache_dir=self.cache_dir,
                 stop=self.stop,
                 confident_width_m=self.confident_width_m,
+                planner_options=self.options_of(planner),
             )
             for scene, density, seed in self.cells()
             for planner in self.planners
         ]
 
     def settings(self) -> dict[str, object]:
-        """The settings a resumed sweep must share with the one it resumes (not the grid)."""
-        return {
+        """The settings a resumed sweep must share with the one it resumes (not the grid);
+        ``planner_options`` only when there are some (so that sweeps written before the option
+        existed resume)."""
+        settings: dict[str, object] = {
             "image_size": None if self.image_size is None else list(self.image_size),
             "voxel_size_m": self.voxel_size_m,
             "use_control": self.use_control,
             "stop": self.stop,
             "confident_width_m": self.confident_width_m,
         }
+        if self.planner_options:
+            settings["planner_options"] = [list(option) for option in self.planner_options]
+        return settings

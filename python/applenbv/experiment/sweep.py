@@ -181,10 +181,12 @@ class _Files:
         ]
 
     def prepare(self, pending: set[tuple[str, str, float, int]]) -> None:
-        """Drop the rows of the runs about to be redone (a failed or incomplete run)."""
+        """Drop the rows of the runs about to be redone (a failed or incomplete run); a file
+        written before some of :data:`~applenbv.experiment.tables.LATER_COLUMNS` is rewritten
+        with them (empty), so that the rows appended next match its header."""
         for path, columns, _ in self.tables():
-            rows = read_rows(path, columns)
-            if rows:
+            if path.is_file():
+                rows = read_rows(path, columns)
                 write_rows(path, [r for r in rows if run_key(r) not in pending], columns)
 
     def store(self, outcome: RunOutcome) -> None:

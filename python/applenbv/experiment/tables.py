@@ -26,6 +26,7 @@ __all__ = [
     "APPLE_COLUMNS",
     "CONTROL_COLUMNS",
     "KEY_COLUMNS",
+    "LATER_COLUMNS",
     "RUN_KEY_COLUMNS",
     "TIMING_COLUMNS",
     "TRIAL_COLUMNS",
@@ -95,8 +96,13 @@ VIEW_COLUMNS: tuple[str, ...] = (
     "n_occupied",
     "n_spheres",
     "collisions",
+    "planning_margin_m",
     *(f"{stage}_ms" for stage in STAGES),
 )
+#: Columns added to the tables after their first version: a file written before them still
+#: reads (:func:`read_rows` leaves them empty), so an older output directory resumes and
+#: reports.
+LATER_COLUMNS: frozenset[str] = frozenset({"planning_margin_m"})
 #: Columns of ``controls.csv``.
 CONTROL_COLUMNS: tuple[str, ...] = (
     "scene",
@@ -138,6 +144,9 @@ def format_value(value: object) -> str:
 def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
     """The complete rows of a CSV file (rows cut short by an interruption are dropped).
 
+    A file without some of :data:`LATER_COLUMNS` (written before they existed) reads with
+    those columns empty.
+
     Raises
     ------
     ValueError
@@ -147,12 +156,17 @@ def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
         return []
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        if reader.fieldnames is None or list(reader.fieldnames) != list(columns):
+        found = list(reader.fieldnames or [])
+        missing = [c for c in columns if c not in found]
+        if not found or [c for c in columns if c in found] != found or set(missing) - LATER_COLUMNS:
             raise ValueError(
                 f"{path} has columns {reader.fieldnames}, expected {list(columns)}: it was "
                 "written by another version; use a new --out"
             )
-        return [row for row in reader if None not in row.values() and None not in row]
+        rows = [row for row in reader if None not in row.values() and None not in row]
+    for row in rows:
+        row.update(dict.fromkeys(missing, ""))
+    return rows
 
 
 def _csv_text(rows: Iterable[Row | dict[str, str]], columns: Sequence[str], header: bool) -> str:

@@ -134,11 +134,21 @@ class MotionSafetyConfig:
         Growth (m) of every obstacle voxel (occupied or unseen canopy) on each side in the
         arm's collision world, default 0.01: a move keeps a centimetre from what the map holds
         (contacts were found with the arm 1-27 mm from the nearest perceived obstacle).
+    preferred_canopy_margin_m : float or None
+        A larger margin (m, >= :attr:`canopy_margin_m`) to plan each move with first: the move
+        is planned (IK and path) with the unseen canopy of this margin as obstacle, and only
+        when that finds no way is it planned again with :attr:`canopy_margin_m`. The views
+        offered do not change (the core planners keep to :attr:`canopy_margin_m`); a move keeps
+        farther from the never-observed space around the tree whenever it can. Default None
+        (one plan with :attr:`canopy_margin_m`). Ignored unless :attr:`unknown_is_obstacle`.
+        (The true contacts left with a margin of 0.15 m were with branches never observed,
+        0.20-0.32 m from the nearest occupied voxel, on ``suite:orchard``.)
     """
 
     unknown_is_obstacle: bool = True
     canopy_margin_m: float = 0.15
     voxel_padding_m: float = 0.01
+    preferred_canopy_margin_m: float | None = None
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -153,12 +163,32 @@ class MotionSafetyConfig:
                 raise ValueError(
                     f"MotionSafetyConfig.{name} must be a finite distance >= 0 (m), got {value!r}"
                 )
+        preferred = self.preferred_canopy_margin_m
+        if preferred is not None and (
+            isinstance(preferred, bool)
+            or not math.isfinite(preferred)
+            or preferred < self.canopy_margin_m
+        ):
+            raise ValueError(
+                "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
+                f">= canopy_margin_m={self.canopy_margin_m} (m), got {preferred!r}"
+            )
 
     @property
     def unknown_margin_m(self) -> float | None:
         """The canopy margin when unknown cells are obstacles, else None (for
         :meth:`applenbv.pipeline.Estimator.perceived_obstacles`)."""
         return self.canopy_margin_m if self.unknown_is_obstacle else None
+
+    @property
+    def planning_margins_m(self) -> tuple[float | None, ...]:
+        """The canopy margins a move is planned with, in order, until one finds a way:
+        ``(preferred_canopy_margin_m, canopy_margin_m)``, or :attr:`unknown_margin_m` alone
+        (also when the preferred margin equals the canopy margin)."""
+        preferred = self.preferred_canopy_margin_m
+        if not self.unknown_is_obstacle or preferred is None or preferred == self.canopy_margin_m:
+            return (self.unknown_margin_m,)
+        return (preferred, self.canopy_margin_m)
 
 
 def motion_safety_of(config: object) -> MotionSafetyConfig:

@@ -52,11 +52,12 @@ def _leaf_polygon(leaf: Any, n: int = 24) -> FloatArray:
     minor = np.cross(normal, major)
     t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     a, b = leaf.semi_axes
-    return (
+    outline: FloatArray = (
         np.asarray(leaf.center)[None, :]
         + np.outer(a * np.cos(t), major)
         + np.outer(b * np.sin(t), minor)
     )
+    return outline
 
 
 def _thin(indices: Sequence[int], max_labels: int) -> set[int]:

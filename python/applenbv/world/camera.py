@@ -901,7 +901,7 @@ def _sensor_model(
         lut = 1.0 - np.float32(config.dark_dropout) * np.clip(
             1.0 - value / np.float32(config.dark_value), 0.0, 1.0
         )
-        keep_dark = lut[brightest]
+        keep_dark = lut[brightest].astype(np.float32, copy=False)  # float32 already
         keep = keep_dark if keep is None else keep * keep_dark
     if keep is not None:
         zf[rng.random(index.size, dtype=np.float32) >= keep] = np.nan

@@ -300,7 +300,7 @@ def rotation_error(r_target: FloatArray, r_current: FloatArray) -> FloatArray:
         [r_err[2, 1] - r_err[1, 2], r_err[0, 2] - r_err[2, 0], r_err[1, 0] - r_err[0, 1]]
     )
     if angle < 1e-9:
-        return 0.5 * axis_raw
+        return np.asarray(0.5 * axis_raw, dtype=np.float64)
     if math.pi - angle < 1e-3:
         # Near 180 degrees the antisymmetric part vanishes: the axis comes from the symmetric
         # part, (R + R^T) / 2 = cos(a) I + (1 - cos(a)) k k^T, its sign from the antisymmetric.
