@@ -50,12 +50,15 @@ class FakeScan:
 
 @dataclass
 class FakeWorld:
-    """A test double of World: scans see the camera-facing half of each true sphere; the
-    requests whose (0-based) number is in ``fail`` are unreachable. ``truth`` is what
+    """A test double of World: scans see the camera-facing half of each true sphere; the views
+    whose (0-based) number is in ``fail`` are unreachable (in every attempt: a request for the
+    pose of the request before it is another attempt at the same view), and so are the single
+    requests (attempts) whose number is in ``fail_requests``. ``truth`` is what
     ``ground_truth()`` reports (default: the apples' own)."""
 
     apples: tuple[Apple, ...]
     fail: set[int] = field(default_factory=set)
+    fail_requests: set[int] = field(default_factory=set)
     fail_all: bool = False
     truth: GroundTruth | None = None
     collide_on: set[int] = field(default_factory=set)
@@ -63,6 +66,8 @@ class FakeWorld:
     position: np.ndarray = field(default_factory=lambda: HOME_POSITION.copy())
     rotation: np.ndarray = field(default_factory=lambda: HOME_ROTATION.copy())
     n_requests: int = 0
+    n_views: int = 0
+    last_request: np.ndarray | None = None
     closed: bool = False
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -96,10 +101,14 @@ class FakeWorld:
         *,
         planning_world: PerceivedObstacles | None = None,
     ) -> MoveResult:
-        n = self.n_requests
+        request = np.concatenate([np.ravel(position), np.ravel(world_from_camera)])
+        if self.last_request is not None and not np.array_equal(request, self.last_request):
+            self.n_views += 1
+        self.last_request = request
+        n, attempt = self.n_views, self.n_requests
         self.n_requests += 1
         self.planned_against.append(planning_world)
-        if self.fail_all or n in self.fail:
+        if self.fail_all or n in self.fail or attempt in self.fail_requests:
             return MoveResult(
                 False, "ik: unreachable (test)", 1.5, 0.0, float("nan"), float("nan"), 0.0
             )
@@ -153,7 +162,8 @@ def test_failed_view_is_handed_back_and_the_episode_goes_on() -> None:
     failed = result.views[2]
     assert failed.reason == "ik: unreachable (test)"
     assert failed.n_raw_points == 0
-    assert failed.times.ik_ms == 1.5
+    assert failed.times.ik_ms == 3.0  # 1.5 ms in each canopy margin (MotionSafetyConfig)
+    assert failed.planning_margin_m == 0.15
     assert len(planner.unreachable) == 1
     np.testing.assert_array_equal(planner.unreachable[0].position, POSITIONS[1])
     assert result.n_moves == 3
@@ -440,13 +450,15 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     canopy: list[np.ndarray] = []
 
     def observe(record: ViewRecord, scan: object, estimator: Estimator) -> None:
-        canopy.append(unknown_canopy_centers(estimator.voxel_map, 0.15))
+        canopy.append(
+            unknown_canopy_centers(estimator.voxel_map, MotionSafetyConfig().planning_margins_m[0])
+        )
 
     result = Episode(_scene(), ScriptedPlanner(POSITIONS[:3]), world=world).run(observer=observe)
     assert len(world.planned_against) == 3
     first = world.planned_against[0]
     assert isinstance(first, PerceivedObstacles)
-    # the occupied voxels, then the unseen canopy cells (the default rule)
+    # the occupied voxels, then the unseen canopy cells of the preferred margin (the default)
     n_occupied = result.views[0].n_occupied
     assert len(canopy[0]) > 0
     assert len(first.voxel_centers_in_world) == n_occupied + len(canopy[0])
@@ -482,7 +494,7 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     config = EpisodeConfig(planner_config=NbvConfig(safety=safety))
     # request 0: move 1 in the larger canopy (fails), 1: move 1 again (reached), 2: move 2 in
     # the larger canopy (reached), 3 and 4: move 3 in both (both fail), 5: move 4 (reached)
-    world = FakeWorld(APPLES, fail={0, 3, 4})
+    world = FakeWorld(APPLES, fail_requests={0, 3, 4})
     planner = ScriptedPlanner(POSITIONS[:4])
     result = Episode(_scene(), planner, config=config, world=world).run()
     margins = [(v.reached, v.planning_margin_m) for v in result.views]
@@ -495,8 +507,10 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     assert (result.views[1].times.ik_ms, result.views[1].times.motion_ms) == (3.5, 3.0)
     assert len(planner.unreachable) == 1
     assert result.views[3].to_json()["planning_margin_m"] == 0.15
-    # one margin only: the default, the preferred margin equal to it, or no unseen canopy
-    assert MotionSafetyConfig().planning_margins_m == (0.15,)
+    # the default plans with 0.30 first; one margin only with no preferred margin, one equal
+    # to the canopy margin, or no unseen canopy
+    assert MotionSafetyConfig().planning_margins_m == (0.30, 0.15)
+    assert MotionSafetyConfig(preferred_canopy_margin_m=None).planning_margins_m == (0.15,)
     assert MotionSafetyConfig(preferred_canopy_margin_m=0.15).planning_margins_m == (0.15,)
     off = MotionSafetyConfig(unknown_is_obstacle=False, preferred_canopy_margin_m=0.3)
     assert off.planning_margins_m == (None,)

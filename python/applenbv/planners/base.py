@@ -135,20 +135,21 @@ class MotionSafetyConfig:
         arm's collision world, default 0.01: a move keeps a centimetre from what the map holds
         (contacts were found with the arm 1-27 mm from the nearest perceived obstacle).
     preferred_canopy_margin_m : float or None
-        A larger margin (m, >= :attr:`canopy_margin_m`) to plan each move with first: the move
-        is planned (IK and path) with the unseen canopy of this margin as obstacle, and only
-        when that finds no way is it planned again with :attr:`canopy_margin_m`. The views
+        A larger margin (m, >= :attr:`canopy_margin_m`) each move is planned with first: the
+        move is planned (IK and path) with the unseen canopy of this margin as obstacle, and
+        only when that finds no way is it planned again with :attr:`canopy_margin_m`. The views
         offered do not change (the core planners keep to :attr:`canopy_margin_m`); a move keeps
-        farther from the never-observed space around the tree whenever it can. Default None
-        (one plan with :attr:`canopy_margin_m`). Ignored unless :attr:`unknown_is_obstacle`.
-        (The true contacts left with a margin of 0.15 m were with branches never observed,
-        0.20-0.32 m from the nearest occupied voxel, on ``suite:orchard``.)
+        farther from the never-observed space around the tree whenever it can. Default 0.30:
+        the true contacts left with the single margin of 0.15 m were with branches never
+        observed, 0.20-0.32 m from the nearest occupied voxel (``suite:orchard`` scenes 1 and
+        19-23, ``nbv``, 6 moves; a diagnosis of 2026-12-24). None: one plan with
+        :attr:`canopy_margin_m` (the rule before). Ignored unless :attr:`unknown_is_obstacle`.
     """
 
     unknown_is_obstacle: bool = True
     canopy_margin_m: float = 0.15
     voxel_padding_m: float = 0.01
-    preferred_canopy_margin_m: float | None = None
+    preferred_canopy_margin_m: float | None = 0.30
 
     def __post_init__(self) -> None:
         """Check the values."""
