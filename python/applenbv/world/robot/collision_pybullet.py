@@ -39,7 +39,6 @@ from applenbv.world.robot.collision import Contact, check_spheres
 from applenbv.world.robot.kinematics import (
     ALLOWED_SELF_PAIRS,
     BASE_LINK,
-    N_JOINTS,
     NEVER_SELF_PAIRS,
     FloatArray,
     Shape,
@@ -220,12 +219,7 @@ class PyBulletCollisionChecker:
 
     def _frames(self, q: FloatArray) -> FloatArray:
         """(9, 4, 4) world frames in the order of :attr:`UR5e.link_names`."""
-        frames = np.empty((N_JOINTS + 3, 4, 4), dtype=np.float64)
-        frames[0] = self.robot.world_from_base
-        links = self.robot.link_frames(q)
-        frames[1 : N_JOINTS + 2] = links
-        frames[N_JOINTS + 2] = links[N_JOINTS] @ self.robot.tool0_from_camera
-        return frames
+        return self.robot.all_link_frames(q)
 
     def _analytic_contact(
         self, a: FloatArray, b: FloatArray, rot: FloatArray, mid: FloatArray, reach: FloatArray

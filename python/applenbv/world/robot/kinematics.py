@@ -816,6 +816,17 @@ class UR5e:
         """(7, 4, 4) world frames of the six moving links and ``tool0`` (:func:`link_frames`)."""
         return link_frames(q, self.world_from_base)
 
+    def all_link_frames(self, q: ArrayLike) -> FloatArray:
+        """(9, 4, 4) world frames of every link of :attr:`link_names` at joints ``q``, in that
+        order: the base, the six moving links, ``tool0`` and the camera (the frames the
+        :attr:`shapes` are given in)."""
+        frames = np.empty((N_JOINTS + 3, 4, 4), dtype=np.float64)
+        frames[0] = self.world_from_base
+        links = self.link_frames(q)
+        frames[1 : N_JOINTS + 2] = links
+        frames[N_JOINTS + 2] = links[N_JOINTS] @ self.tool0_from_camera
+        return frames
+
     def world_from_tool0(self, q: ArrayLike) -> FloatArray:
         """(4, 4) pose of the flange frame ``tool0`` in world at joints ``q`` (analytic DH)."""
         return np.asarray(self.link_frames(q)[N_JOINTS], dtype=np.float64)

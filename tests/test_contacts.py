@@ -1,0 +1,101 @@
+"""The contact diagnosis (applenbv.experiment.contacts): a true contact is located on the body
+the arm touched and read in the map the move was planned with."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from applenbv._core import VoxelMap
+from applenbv.experiment.contacts import contact_summary, diagnose_episode, locate_contact, main
+from applenbv.world.scene import Apple, Branch, Scene
+from applenbv.world.sim import World
+
+
+def _world_with_a_branch_through_the_wrist() -> tuple[World, np.ndarray]:
+    """A world whose only branch crosses the arm's wrist 3 at the start joints."""
+    probe = World(Scene(name="probe", apples=(Apple(center=(0.8, 0.0, 0.7), radius=0.04),)))
+    q = probe.robot.joints()
+    wrist = probe.robot.link_frames(q)[5][:3, 3]
+    probe.close()
+    branch = Branch(
+        start=tuple(wrist - np.array([0.0, 0.2, 0.0])),
+        end=tuple(wrist + np.array([0.0, 0.2, 0.0])),
+        radius=0.01,
+    )
+    scene = Scene(
+        name="branch-through-wrist",
+        apples=(Apple(center=(0.8, 0.0, 0.7), radius=0.04),),
+        branches=(branch,),
+    )
+    world = World(scene)
+    return world, np.vstack([q, q])
+
+
+def test_a_contact_is_located_on_the_touched_branch_and_read_in_the_planning_map() -> None:
+    """The branch through the wrist is touched at the path's start by the wrist; an empty map
+    calls every touched point never observed, with no occupied voxel to measure from; a map with
+    the branch's cells occupied puts the nearest occupied voxel within a voxel of it."""
+    world, path = _world_with_a_branch_through_the_wrist()
+    try:
+        assert world._true_contacts(path) == ("branch 0",)
+        empty = VoxelMap(0.01)
+        report = locate_contact(world, path, "branch 0", empty, move=1)
+        assert report.label == "branch 0"
+        assert report.body_radius_m == pytest.approx(0.01)
+        assert "wrist_3_link" in report.links
+        assert report.path_fraction == 0.0
+        assert report.n_points > 0
+        assert report.n_unknown == report.n_points
+        assert report.occupied_distance_min_m is None
+        branch = world.scene.branches[0]
+        a, b = np.asarray(branch.start), np.asarray(branch.end)
+        axis = a + np.linspace(0, 1, 200)[:, None] * (b - a)
+        seen = VoxelMap(0.01)
+        seen.insert_scan(axis, np.asarray(world.robot.link_frames(path[0])[6][:3, 3]))
+        located = locate_contact(world, path, "branch 0", seen, move=1)
+        assert located.n_occupied > 0
+        assert located.occupied_distance_min_m is not None
+        assert located.occupied_distance_min_m < 0.01
+    finally:
+        world.close()
+
+
+@pytest.mark.slow
+def test_the_single_margin_rules_first_move_on_an_orchard_scene_hits_a_never_observed_branch(
+    tmp_path: Path,
+) -> None:
+    """suite:orchard/20, nbv, the single 0.15 m canopy margin (the rule before the preferred
+    margin): the first move touches a thin branch the start scan never observed, farther than
+    0.15 m from every occupied voxel, so the unseen-canopy rule could not see it (the command
+    line writes the report as JSON). With the default rule (plan in the 0.30 m canopy first) the
+    same first move touches nothing."""
+    out = tmp_path / "contacts.json"
+    argv = [
+        "--scenes",
+        "suite:orchard/20",
+        "--planner",
+        "nbv",
+        "--views",
+        "1",
+        "--planner-option",
+        "safety.preferred_canopy_margin_m=none",
+        "--json",
+        str(out),
+    ]
+    assert main(argv) == 0
+    document = json.loads(out.read_text())
+    (episode,) = document["episodes"]
+    assert episode["collisions"] >= 1
+    contact = episode["contacts"][0]
+    assert contact["label"].startswith("branch")
+    assert contact["n_points"] > 0
+    assert contact["n_unknown"] == contact["n_points"]
+    assert contact["occupied_distance_min_m"] > 0.15
+    assert document["summary"]["all_points_never_observed"] >= 1
+    default = diagnose_episode("suite:orchard/20", "nbv", views=1)
+    assert default.n_moves == 1
+    assert contact_summary([default])["collisions"] == 0
