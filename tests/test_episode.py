@@ -64,6 +64,7 @@ class FakeWorld:
     rotation: np.ndarray = field(default_factory=lambda: HOME_ROTATION.copy())
     n_requests: int = 0
     closed: bool = False
+    reported_ms: tuple[float, float] = (0.0, 0.0)
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.position.copy(), self.rotation.copy()
@@ -106,7 +107,19 @@ class FakeWorld:
         self.position = np.asarray(position, dtype=np.float64).copy()
         self.rotation = np.asarray(world_from_camera, dtype=np.float64).copy()
         hits = int(n in self.collide_on)
-        return MoveResult(True, "ok", 2.0, 3.0, 0.0, 0.0, 0.1, true_collisions=hits)
+        obstacles_ms, contacts_ms = self.reported_ms
+        return MoveResult(
+            True,
+            "ok",
+            2.0,
+            3.0,
+            0.0,
+            0.0,
+            0.1,
+            true_collisions=hits,
+            obstacles_ms=obstacles_ms,
+            contacts_ms=contacts_ms,
+        )
 
     def close(self) -> None:
         self.closed = True
@@ -244,6 +257,10 @@ def test_real_nbv_episode_on_a_small_scene_finds_every_apple(tmp_path: Path) -> 
     scene = _small(generate_scene(3, n_apples=3))
     result = run_episode(scene, "nbv", max_views=3, seed=0)
     assert result.n_moves == 3
+    for view in result.views[1:]:
+        # the perceived collision world and the true-world check are timed stages of a move
+        assert view.times.obstacles_ms > 0.0
+        assert view.times.contacts_ms > 0.0
     m = evaluate_episode(result)
     assert m.recall == 1.0
     assert m.precision == 1.0
@@ -385,6 +402,54 @@ def test_stage_list_names_every_stage_time_field() -> None:
 
     assert [f.name for f in dataclasses.fields(StageTimes)] == [f"{s}_ms" for s in STAGES]
     assert list(StageTimes(ik_ms=2.0).to_json()) == [f"{s}_ms" for s in STAGES]
+
+
+@dataclass(frozen=True)
+class BareMove:
+    """A move with only the fields of MoveLike (no obstacles_ms / contacts_ms)."""
+
+    success: bool
+    reason: str
+    ik_ms: float
+    motion_ms: float
+    position_error_m: float
+    angle_error_rad: float
+    true_collisions: int = 0
+
+
+@dataclass
+class BareMoveWorld(FakeWorld):
+    """FakeWorld whose moves report no obstacle or contact time."""
+
+    def move_camera_to(
+        self,
+        position: np.ndarray,
+        world_from_camera: np.ndarray,
+        *,
+        planning_world: PerceivedObstacles | None = None,
+    ) -> BareMove:  # type: ignore[override]
+        done = super().move_camera_to(position, world_from_camera, planning_world=planning_world)
+        return BareMove(done.success, done.reason, done.ik_ms, done.motion_ms, 0.0, 0.0)
+
+
+def test_obstacle_and_contact_stages_hold_the_moves_times() -> None:
+    """A move's ``obstacles`` stage is the episode's perceived_obstacles time plus the checker
+    time the world reports, its ``contacts`` stage the contact check the world reports; the
+    start scan has neither, and a world that reports neither gives contacts 0 and obstacles
+    the episode's own part only."""
+    world = FakeWorld(APPLES, reported_ms=(40.0, 5.0))
+    result = Episode(_scene(), ScriptedPlanner(POSITIONS[:2]), world=world).run()
+    start, *moves = result.views
+    assert (start.times.obstacles_ms, start.times.contacts_ms) == (0.0, 0.0)
+    for v in moves:
+        assert v.times.contacts_ms == 5.0
+        assert 40.0 < v.times.obstacles_ms < 40.0 + 1000.0
+    bare = BareMoveWorld(APPLES)
+    plain = Episode(_scene(), ScriptedPlanner(POSITIONS[:2]), world=bare).run()
+    for v in plain.views[1:]:
+        assert v.reached
+        assert v.times.contacts_ms == 0.0
+        assert 0.0 < v.times.obstacles_ms < 1000.0
 
 
 def test_estimator_offers_what_it_perceived_as_obstacles() -> None:

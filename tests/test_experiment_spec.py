@@ -12,7 +12,9 @@ from applenbv.experiment.cli import add_experiment_parser, spec_from_args
 from applenbv.experiment.progress import Progress, format_duration
 from applenbv.experiment.spec import ExperimentSpec, parse_floats, parse_ints, parse_scenes
 from applenbv.experiment.tables import (
+    ADDED_COLUMNS,
     TRIAL_COLUMNS,
+    VIEW_COLUMNS,
     append_rows,
     format_value,
     read_rows,
@@ -211,6 +213,33 @@ def test_csv_round_trip_is_exact_and_drops_cut_rows(tmp_path: Path) -> None:
     other.write_text("a,b\n1,2\n", encoding="utf-8")
     with pytest.raises(ValueError, match="use a new --out"):
         read_rows(other, TRIAL_COLUMNS)
+
+
+def test_a_table_written_before_the_added_timing_columns_is_still_read(tmp_path: Path) -> None:
+    """A file whose header is the current columns less ADDED_COLUMNS (the results committed
+    before the obstacles and contacts stages) reads with those cells empty and every other
+    cell as written; a file missing any other column is still refused."""
+    assert {
+        "obstacles_ms",
+        "contacts_ms",
+        "obstacles_ms_total",
+        "contacts_ms_total",
+    } == ADDED_COLUMNS
+    for columns in (TRIAL_COLUMNS, VIEW_COLUMNS):
+        assert ADDED_COLUMNS & set(columns)
+        older = [c for c in columns if c not in ADDED_COLUMNS]
+        path = tmp_path / "old.csv"
+        path.write_text(
+            ",".join(older) + "\n" + ",".join(str(i) for i in range(len(older))) + "\n",
+            encoding="utf-8",
+        )
+        (row,) = read_rows(path, columns)
+        assert list(row) == list(columns)
+        assert [row[c] for c in older] == [str(i) for i in range(len(older))]
+        assert all(row[c] == "" for c in ADDED_COLUMNS & set(columns))
+        path.write_text(",".join(older[:-1]) + "\n", encoding="utf-8")
+        with pytest.raises(ValueError, match="use a new --out"):
+            read_rows(path, columns)
 
 
 def test_progress_line_has_counts_and_eta() -> None:

@@ -175,8 +175,10 @@ def test_result_json_has_the_documented_schema(tmp_path: Path) -> None:
             "integration_ms",
             "fitting_ms",
             "selection_ms",
+            "obstacles_ms",
             "ik_ms",
             "motion_ms",
+            "contacts_ms",
         }
     assert loaded["views"][1]["selection_ms"] is None  # NaN -> null
     assert loaded["views"][1]["reason"] == "ik: unreachable"

@@ -352,8 +352,8 @@ class ProgressTable:
 
     HEADER = (
         f"{'view':>4} {'kind':<5} {'apple':>5} {'bin':>3} {'reached':<24} {'raw pts':>8} "
-        f"{'+voxels':>8} {'voxels':>7} {'spheres':>7} {'select ms':>9} {'ik ms':>7} "
-        f"{'motion ms':>9}"
+        f"{'+voxels':>8} {'voxels':>7} {'spheres':>7} {'select ms':>9} {'obst ms':>7} "
+        f"{'ik ms':>7} {'motion ms':>9} {'contact ms':>10}"
     )
 
     def __call__(self, view: ViewRecord) -> None:
@@ -368,7 +368,8 @@ class ProgressTable:
         print(
             f"{view.index:>4} {view.kind:<5} {_opt(view.apple):>5} {_opt(view.bin):>3} "
             f"{reached:<24} {view.n_raw_points:>8} {view.n_points_added:>8} {view.n_occupied:>7} "
-            f"{view.n_spheres:>7} {t.selection_ms:>9.2f} {t.ik_ms:>7.1f} {t.motion_ms:>9.1f}",
+            f"{view.n_spheres:>7} {t.selection_ms:>9.2f} {t.obstacles_ms:>7.1f} {t.ik_ms:>7.1f} "
+            f"{t.motion_ms:>9.1f} {t.contacts_ms:>10.1f}",
             file=self.stream,
             flush=True,
         )

@@ -397,6 +397,7 @@ class _Runner:
             if request is None:
                 return "planner"
             attempts += 1
+            obstacles_start = time.perf_counter()
             obstacles = (
                 self.estimator.perceived_obstacles(
                     unknown_margin_m=self.episode.motion_safety.unknown_margin_m,
@@ -405,11 +406,15 @@ class _Runner:
                 if self.cfg.planning_world == "perceived"
                 else None
             )
+            perceived_ms = 1000.0 * (time.perf_counter() - obstacles_start)
             move: MoveLike = self.world.move_camera_to(
                 request.position, request.world_from_camera, planning_world=obstacles
             )
+            # a world that does not report the optional stage times counts them as 0
+            times["obstacles_ms"] = perceived_ms + float(getattr(move, "obstacles_ms", 0.0))
             times["ik_ms"] = float(move.ik_ms)
             times["motion_ms"] = float(move.motion_ms)
+            times["contacts_ms"] = float(getattr(move, "contacts_ms", 0.0))
             if move.success:
                 self.n_moves += 1
                 errors = (float(move.position_error_m), float(move.angle_error_rad))

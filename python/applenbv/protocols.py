@@ -73,7 +73,12 @@ class ScanLike(Protocol):
 
 
 class MoveLike(Protocol):
-    """The outcome of a camera move (:class:`applenbv.world.MoveResult` satisfies it)."""
+    """The outcome of a camera move (:class:`applenbv.world.MoveResult` satisfies it).
+
+    A move may also report ``obstacles_ms`` (building its collision world) and ``contacts_ms``
+    (its check against the true world), both ms; the episode records them as stages when
+    present and 0 otherwise.
+    """
 
     @property
     def success(self) -> bool:

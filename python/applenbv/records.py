@@ -7,7 +7,13 @@ Stages and their timings (ms, wall clock, :func:`time.perf_counter`)
     fitting       :func:`fit_spheres` on the apple voxels' point means
     selection     the planner's ``next_view`` call that chose this view (Python wall time,
                   including the bins and line-of-sight checks of the core)
+    obstacles     building the perceived collision world of the move: the episode's
+                  :meth:`~applenbv.pipeline.Estimator.perceived_obstacles` (voxels, unseen
+                  canopy, padded spheres) plus the world's checker of them (swept and self
+                  filters), as reported by the move (``obstacles_ms``, 0 when not reported)
     ik, motion    as reported by the world's move
+    contacts      the world's check of the executed path against the true world, as reported
+                  by the move (``contacts_ms``, 0 when not reported)
 """
 
 from __future__ import annotations
@@ -28,8 +34,10 @@ STAGES: tuple[str, ...] = (
     "integration",
     "fitting",
     "selection",
+    "obstacles",
     "ik",
     "motion",
+    "contacts",
 )
 
 
@@ -42,8 +50,10 @@ class StageTimes:
     integration_ms: float = 0.0
     fitting_ms: float = 0.0
     selection_ms: float = 0.0
+    obstacles_ms: float = 0.0
     ik_ms: float = 0.0
     motion_ms: float = 0.0
+    contacts_ms: float = 0.0
 
     def to_json(self) -> dict[str, float]:
         """The timings as a dict keyed by stage name with the ``_ms`` suffix."""

@@ -181,10 +181,14 @@ class _Files:
         ]
 
     def prepare(self, pending: set[tuple[str, str, float, int]]) -> None:
-        """Drop the rows of the runs about to be redone (a failed or incomplete run)."""
+        """Drop the rows of the runs about to be redone (a failed or incomplete run).
+
+        Every existing table is rewritten, so that one written before the columns of
+        :data:`~applenbv.experiment.tables.ADDED_COLUMNS` gets them before rows are appended.
+        """
         for path, columns, _ in self.tables():
             rows = read_rows(path, columns)
-            if rows:
+            if path.is_file():
                 write_rows(path, [r for r in rows if run_key(r) not in pending], columns)
 
     def store(self, outcome: RunOutcome) -> None:

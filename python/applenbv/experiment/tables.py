@@ -23,6 +23,7 @@ from applenbv.metrics import APPLE_METRIC_FIELDS, MEAN_FIELDS
 from applenbv.records import STAGES
 
 __all__ = [
+    "ADDED_COLUMNS",
     "APPLE_COLUMNS",
     "CONTROL_COLUMNS",
     "KEY_COLUMNS",
@@ -107,6 +108,12 @@ CONTROL_COLUMNS: tuple[str, ...] = (
     "cached",
     "seconds",
 )
+#: Timing columns added to the tables after results were first committed (the ``obstacles``
+#: and ``contacts`` stages of :data:`~applenbv.records.STAGES`): :func:`read_rows` still reads a
+#: file without them.
+ADDED_COLUMNS: frozenset[str] = frozenset(
+    f"{stage}_ms{suffix}" for stage in ("obstacles", "contacts") for suffix in ("", "_total")
+)
 #: Columns whose values depend on the machine's speed (left out of reproducibility checks).
 TIMING_COLUMNS: frozenset[str] = frozenset(
     {
@@ -138,6 +145,9 @@ def format_value(value: object) -> str:
 def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
     """The complete rows of a CSV file (rows cut short by an interruption are dropped).
 
+    A file written before the columns of :data:`ADDED_COLUMNS` existed (``columns`` less
+    those, in the same order) is read too, with those cells empty (``""``, as for None).
+
     Raises
     ------
     ValueError
@@ -147,12 +157,17 @@ def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
         return []
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        if reader.fieldnames is None or list(reader.fieldnames) != list(columns):
+        found = None if reader.fieldnames is None else list(reader.fieldnames)
+        older = [c for c in columns if c not in ADDED_COLUMNS]
+        if found is None or (found != list(columns) and found != older):
             raise ValueError(
                 f"{path} has columns {reader.fieldnames}, expected {list(columns)}: it was "
                 "written by another version; use a new --out"
             )
-        return [row for row in reader if None not in row.values() and None not in row]
+        rows = [row for row in reader if None not in row.values() and None not in row]
+    if found == list(columns):
+        return rows
+    return [{c: row.get(c, "") for c in columns} for row in rows]
 
 
 def _csv_text(rows: Iterable[Row | dict[str, str]], columns: Sequence[str], header: bool) -> str:

@@ -94,6 +94,12 @@ class MoveResult:
         the move was planned against a perceived world that missed something.
     true_contacts : tuple of str
         Which ones (``"apple <i>"``, ``"branch <j>"``, scene order).
+    obstacles_ms : float
+        Wall time of building the checker of the planning world (ms): for a perceived world
+        its voxels, swept and self filters (:meth:`CollisionChecker.from_perception`); the
+        first use of the true world's checker; 0 for a ready checker.
+    contacts_ms : float
+        Wall time of the check of the executed path against the true world (ms; 0 on failure).
     """
 
     success: bool
@@ -105,6 +111,8 @@ class MoveResult:
     path_length_rad: float
     true_collisions: int = 0
     true_contacts: tuple[str, ...] = ()
+    obstacles_ms: float = 0.0
+    contacts_ms: float = 0.0
 
 
 def _rgba(rgb: tuple[int, int, int]) -> list[float]:
@@ -497,6 +505,7 @@ class World:
         target[:3, :3] = rot
         target[:3, 3] = pos
         q_start = self.robot.joints()
+        obstacles_start = time.perf_counter()
         if isinstance(planning_world, PerceivedObstacles):
             planning_world = PerceivedWorld(
                 occupied_voxel_centers=planning_world.voxel_centers_in_world,
@@ -516,6 +525,7 @@ class World:
             checker = planning_world
         else:
             checker = self.collision_checker()
+        obstacles_ms = 1000.0 * (time.perf_counter() - obstacles_start)
         move_seed = self.seed * 1_000_003 + self._n_moves
         self._n_moves += 1
         ik = solve_ik(self.robot, target, q_start=q_start, checker=checker, seed=move_seed)
@@ -528,6 +538,7 @@ class World:
                 position_error_m=ik.position_error_m,
                 angle_error_rad=ik.angle_error_rad,
                 path_length_rad=0.0,
+                obstacles_ms=obstacles_ms,
             )
         motion = plan_motion(self.robot, checker, q_start, ik.q, seed=move_seed)
         motion_ms = motion.motion_ms
@@ -541,6 +552,7 @@ class World:
                 position_error_m=ik.position_error_m,
                 angle_error_rad=ik.angle_error_rad,
                 path_length_rad=0.0,
+                obstacles_ms=obstacles_ms,
             )
         # Kinematic execution along the planned (collision-checked) path; scans are taken at
         # rest, so no dynamics. In the GUI the motion is played back at ~240 waypoints/s.
@@ -550,7 +562,9 @@ class World:
                 time.sleep(1.0 / 240.0)
         self.robot.set_joints(ik.q)
         length = motion.path_length_rad
+        contacts_start = time.perf_counter()
         contacts = self._true_contacts(motion.path)
+        contacts_ms = 1000.0 * (time.perf_counter() - contacts_start)
         return MoveResult(
             success=True,
             reason="ok",
@@ -561,6 +575,8 @@ class World:
             path_length_rad=length,
             true_collisions=len(contacts),
             true_contacts=contacts,
+            obstacles_ms=obstacles_ms,
+            contacts_ms=contacts_ms,
         )
 
     def _true_contacts(self, path: NDArray[np.float64]) -> tuple[str, ...]:
