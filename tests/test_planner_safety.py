@@ -18,11 +18,13 @@ from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
 from applenbv.planners.safety import CanopyRegion, UnseenCanopy, unknown_canopy_centers
 from applenbv.world.robot import UR5e, plan_motion
+from applenbv.world.robot import collision as collision_module
 from applenbv.world.robot.collision import (
     CollisionChecker,
     PerceivedWorld,
     SweptSpace,
     swept_space,
+    touched_voxels,
 )
 from applenbv.world.specs import resolve_scene
 
@@ -204,3 +206,72 @@ def test_orchard_moves_avoid_the_branch_they_never_saw() -> None:
     assert unsafe.true_collisions > 0
     assert safe.true_collisions == 0
     assert safe.n_moves == 2
+
+
+def _voxel_block(robot: UR5e, q: np.ndarray, half_m: float) -> np.ndarray:
+    """Centres ``(k + 0.5) * 1 cm`` (the map's) of every cell within ``half_m`` of the camera."""
+    camera = robot.world_from_camera(q)[:3, 3]
+    lo = np.floor((camera - half_m) / VOXEL_M).astype(np.int64)
+    hi = np.floor((camera + half_m) / VOXEL_M).astype(np.int64)
+    keys = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 3)
+    return np.ascontiguousarray((keys + 0.5) * VOXEL_M)
+
+
+def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: int) -> None:
+    """Over a sequence of perceived worlds whose voxels come, go and come back, with paths
+    added between them, SweptSpace.dropped_voxels (which checks only new paths against the
+    voxels and new voxels against the earlier paths) drops exactly the voxels touched_voxels
+    finds by checking every path against every voxel, with and without the self filter; voxels
+    first seen after the path that swept them are among the dropped ones."""
+    robot = UR5e(client)
+    rng = np.random.default_rng(7)
+    q = robot.home_joints.copy()
+    block = _voxel_block(robot, q, 0.2)
+    swept = swept_space(robot)
+    cube = 0.01 + 2 * 0.01 + 2 * 0.001
+    seen = np.zeros(len(block), dtype=bool)
+    late_and_swept = 0
+    for step in range(6):
+        target = q + rng.uniform(-0.25, 0.25, 6)
+        swept.add_path(np.linspace(q, target, 6))
+        q = target
+        # a random two thirds of the block, always leaving out a slab that comes in later
+        present = rng.random(len(block)) < 0.67
+        present &= block[:, 2] < block[:, 2].min() + 0.08 * (step + 1)
+        centres = np.ascontiguousarray(block[present])
+        for q_now in (None, q):
+            cached = swept.dropped_voxels(robot, centres, cube, q_now)
+            direct = touched_voxels(robot, centres, cube, swept.paths, q_now)
+            assert cached is not None
+            np.testing.assert_array_equal(cached, direct)
+        old_paths = touched_voxels(robot, centres, cube, swept.paths[:-1])
+        late_and_swept += int(np.count_nonzero(old_paths & ~seen[present]))
+        seen |= present
+    assert late_and_swept > 0
+    assert 0 < np.count_nonzero(direct) < len(direct)
+
+
+def test_a_hash_clash_falls_back_to_checking_every_path(
+    client: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With every centre hashing alike the cache cannot tell voxels apart: it declines
+    (None), and a checker of perception still drops what checking every path drops."""
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0 + np.array([0.2, -0.1, 0.1, 0.0, 0.2, 0.0])
+    swept_space(robot).add_path(np.linspace(q0, q1, 5))
+    block = _voxel_block(robot, q1, 0.12)
+    grown = VOXEL_M + 2 * 0.001
+    monkeypatch.setattr(
+        collision_module, "_centre_hashes", lambda bits: np.zeros(len(bits), dtype=np.uint64)
+    )
+    assert swept_space(robot).dropped_voxels(robot, block, grown, q1) is None
+    checker = CollisionChecker.from_perception(
+        robot, block, VOXEL_M, [], 0.0, 0.0, self_filter_q=q1
+    )
+    drop = touched_voxels(robot, block, grown, swept_space(robot).paths, q1)
+    assert 0 < np.count_nonzero(drop) < len(block)
+    np.testing.assert_array_equal(checker.voxel_centers, block[~drop])

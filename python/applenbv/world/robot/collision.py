@@ -63,6 +63,7 @@ __all__ = [
     "arm_model",
     "check_spheres",
     "swept_space",
+    "touched_voxels",
     "true_contact_checker",
 ]
 
@@ -521,22 +522,13 @@ class CollisionChecker:
             return build(centres)
         # the filters look with cubes grown by a hair, so that a voxel the arm grazes between
         # two samples of a remembered path is dropped too (a retraced path is sampled elsewhere)
-        checker = build(centres, SWEPT_TOLERANCE_M)
-        drop: set[int] = set()
-        if swept_is_free:
-            for path in swept_space(robot).paths:
-                drop.update(
-                    i
-                    for kind, i in checker.core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
-                    if kind == "voxel"
-                )
-        if self_filter_q is not None:
-            drop.update(
-                i for kind, i in checker.core.touched_obstacles(self_filter_q) if kind == "voxel"
-            )
-        keep = np.ones(len(centres), dtype=bool)
-        keep[np.fromiter(drop, dtype=np.int64, count=len(drop))] = False
-        return build(np.ascontiguousarray(centres[keep]))
+        grown = cube + 2.0 * SWEPT_TOLERANCE_M
+        swept = swept_space(robot)
+        drop = swept.dropped_voxels(robot, centres, grown, self_filter_q) if swept_is_free else None
+        if drop is None:
+            paths = swept.paths if swept_is_free else ()
+            drop = touched_voxels(robot, centres, grown, paths, self_filter_q)
+        return build(np.ascontiguousarray(centres[~drop]))
 
     @property
     def spheres(self) -> list[tuple[FloatArray, float]]:
@@ -678,6 +670,274 @@ class PerceivedWorld:
         )
 
 
+def _voxel_checker(model: _core.ArmModel, centres: FloatArray, cube_m: float) -> Any:
+    """A core checker of the arm against voxel cubes only (no ground, no self-collision)."""
+    world = _core.CollisionWorld(voxel_centers=centres, voxel_size_m=cube_m)
+    return _core.ArmCollisionChecker(model, world, self_collision=False)
+
+
+def _voxels_touched(
+    core: Any, path: FloatArray | None, q: ArrayLike | None = None
+) -> NDArray[np.int64]:
+    """Rows of the voxel centres of ``core`` the arm intersects on ``path`` (at
+    :data:`SWEPT_STEP_RAD`), or at ``q`` when ``path`` is None."""
+    found = (
+        core.touched_obstacles(q)
+        if path is None
+        else core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
+    )
+    return np.array([i for kind, i in found if kind == "voxel"], dtype=np.int64)
+
+
+def touched_voxels(
+    robot: UR5e,
+    centres: FloatArray,
+    cube_m: float,
+    paths: Sequence[FloatArray],
+    q: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """``(N,)`` whether the arm intersects each voxel cube (centres ``(N, 3)``, edge
+    ``cube_m``) anywhere on ``paths`` (at :data:`SWEPT_STEP_RAD`) or at joints ``q``: the swept
+    and self filters of :meth:`CollisionChecker.from_perception`, computed directly (every path
+    against every voxel; :meth:`SweptSpace.dropped_voxels` gives the same answer from what it
+    checked before)."""
+    out = np.zeros(len(centres), dtype=np.bool_)
+    if not len(centres):
+        return out
+    core = _voxel_checker(arm_model(robot), np.ascontiguousarray(centres), cube_m)
+    for path in paths:
+        out[_voxels_touched(core, path)] = True
+    if q is not None:
+        out[_voxels_touched(core, None, q)] = True
+    return out
+
+
+def _mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """SplitMix64's finaliser (in place): every input bit reaches every output bit."""
+    z ^= z >> np.uint64(30)
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return z
+
+
+def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """A 64-bit hash of each row of ``bits`` ``(N, 3)`` (the bits of voxel centres); equal rows
+    hash equal, and a match is confirmed on the bits themselves."""
+    h = _mix64(bits[:, 0] + np.uint64(0x9E3779B97F4A7C15))
+    h = _mix64(h ^ bits[:, 1])
+    return _mix64(h ^ bits[:, 2])
+
+
+def _part_capsules(robot: UR5e) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
+    """Frame index, segment ends (in the frame) and radius of a capsule that contains each of
+    the arm's primitives, as the core bounds them: the axis and radius of a capsule or cylinder,
+    the centre and half diagonal of a box."""
+    names = list(robot.link_names)
+    frames, starts, ends, radii = [], [], [], []
+    for shape in robot.shapes:
+        p0, p1 = np.asarray(shape.p0, dtype=np.float64), np.asarray(shape.p1, dtype=np.float64)
+        if shape.kind == "box":
+            mid = (p0 + p1) / 2.0
+            half = (*shape.half_xy_m, float(np.linalg.norm(p1 - p0)) / 2.0)
+            p0, p1, radius = mid, mid, float(np.linalg.norm(half))
+        else:
+            radius = float(shape.radius)
+        frames.append(names.index(shape.link))
+        starts.append(p0)
+        ends.append(p1)
+        radii.append(radius)
+    return (
+        np.array(frames, dtype=np.int64),
+        np.array(starts, dtype=np.float64),
+        np.array(ends, dtype=np.float64),
+        np.array(radii, dtype=np.float64),
+    )
+
+
+#: Margin (m) added to the boxes of :func:`_path_part_boxes` (far above any rounding).
+_BOX_MARGIN_M = 0.01
+
+
+def _path_part_boxes(
+    model: _core.ArmModel,
+    capsules: tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray],
+    path: FloatArray,
+) -> FloatArray:
+    """``(P, 2, 3)`` for each arm primitive the (min, max) corners of a box that holds it on
+    every row of ``interpolate_path(path, SWEPT_STEP_RAD)`` (the rows the swept filter checks),
+    grown by :data:`_BOX_MARGIN_M`."""
+    frame, start, end, radius = capsules
+    rows = _core.interpolate_path(path, SWEPT_STEP_RAD)
+    poses = np.stack([model.frames(row) for row in rows])[:, frame]  # (R, P, 4, 4)
+    rotation, origin = poses[..., :3, :3], poses[..., :3, 3]
+    a = np.einsum("rpij,pj->rpi", rotation, start) + origin
+    b = np.einsum("rpij,pj->rpi", rotation, end) + origin
+    grow = (radius + _BOX_MARGIN_M)[:, None]
+    low = np.minimum(a.min(axis=0), b.min(axis=0)) - grow
+    high = np.maximum(a.max(axis=0), b.max(axis=0)) + grow
+    return np.stack([low, high], axis=1)
+
+
+class _SweptVoxels:
+    """The swept filter of one robot for voxel cubes of one edge, remembered voxel by voxel.
+
+    Whether the arm on a path intersects a voxel cube depends on the path, the cube's centre and
+    its edge only: the core tests every voxel whose cube overlaps an arm primitive's box on its
+    own, whatever else the world holds. So the answer of each (path, voxel) pair is kept: every
+    voxel centre given is registered (identified by the exact bits of its centre) with whether a
+    checked path touches it, and a call checks only what it has not checked before: new paths
+    against every registered voxel not yet swept (in one checker of them, rebuilt when many
+    voxels were registered after it), and new voxels against the earlier paths whose primitives'
+    boxes (:func:`_path_part_boxes`, which hold the arm on every checked row) reach them. The
+    answers are those of :func:`touched_voxels` over every path, bit for bit.
+
+    Parameters
+    ----------
+    model : applenbv._core.ArmModel
+        The robot's model (:func:`arm_model`); the cache is only valid for it.
+    capsules : tuple of numpy.ndarray
+        Its primitives' bounding capsules (:func:`_part_capsules`).
+    cube_m : float
+        Edge of the voxel cubes (m).
+    """
+
+    #: Voxels registered after the checker of every unswept voxel was built beyond which it is
+    #: rebuilt (at least this many, and at least a quarter of its size).
+    REBUILD_MIN = 4096
+
+    def __init__(
+        self,
+        model: _core.ArmModel,
+        capsules: tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray],
+        cube_m: float,
+    ) -> None:
+        self.model = model
+        self.capsules = capsules
+        self.cube_m = cube_m
+        self._bits: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
+        self._centres: FloatArray = np.zeros((0, 3), dtype=np.float64)
+        self._swept: NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
+        self._sorted_hashes: NDArray[np.uint64] = np.zeros(0, dtype=np.uint64)
+        self._sorted_ids: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._paths: list[FloatArray] = []
+        self._boxes: list[FloatArray | None] = []
+        self._main: tuple[Any, NDArray[np.int64]] | None = None
+        self._pending: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._extra: tuple[Any, NDArray[np.int64]] | None = None
+
+    def _lookup(
+        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64]
+    ) -> NDArray[np.int64] | None:
+        """Registered id of each row (-1 if new); None if a hash matched other bits."""
+        ids = np.full(len(bits), -1, dtype=np.int64)
+        if not len(self._sorted_hashes):
+            return ids
+        order = np.argsort(hashes)
+        pos = np.searchsorted(self._sorted_hashes, hashes[order])
+        pos[pos == len(self._sorted_hashes)] = 0
+        hit = self._sorted_hashes[pos] == hashes[order]
+        rows = order[hit]
+        found = self._sorted_ids[pos[hit]]
+        if not np.array_equal(self._bits[found], bits[rows]):
+            return None
+        ids[rows] = found
+        return ids
+
+    def _path_boxes(self, k: int) -> FloatArray:
+        boxes = self._boxes[k]
+        if boxes is None:
+            boxes = self._boxes[k] = _path_part_boxes(self.model, self.capsules, self._paths[k])
+        return boxes
+
+    def _register(
+        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64], centres: FloatArray
+    ) -> NDArray[np.int64] | None:
+        """Register new rows, checked against the paths so far; their ids (a repeated row gets
+        one id), None on a hash clash."""
+        unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
+        if not np.array_equal(bits[first][inverse.reshape(-1)], bits):
+            return None
+        start = len(self._bits)
+        fresh = np.arange(start, start + len(unique), dtype=np.int64)
+        points = centres[first]
+        self._bits = np.concatenate([self._bits, bits[first]])
+        self._centres = np.concatenate([self._centres, points])
+        self._swept = np.concatenate([self._swept, np.zeros(len(unique), dtype=np.bool_)])
+        hashes_all = np.concatenate([self._sorted_hashes, unique])
+        ids_all = np.concatenate([self._sorted_ids, fresh])
+        order = np.argsort(hashes_all, kind="stable")
+        self._sorted_hashes, self._sorted_ids = hashes_all[order], ids_all[order]
+        half = self.cube_m / 2.0
+        low, high = points - half, points + half
+        core = None
+        for k in range(len(self._paths)):
+            boxes = self._path_boxes(k)
+            # a cube the arm intersects on the path overlaps one of its primitives' boxes
+            near = (low[:, None, :] <= boxes[None, :, 1, :]) & (
+                high[:, None, :] >= boxes[None, :, 0, :]
+            )
+            if not near.all(axis=2).any():
+                continue
+            if core is None:
+                core = _voxel_checker(self.model, points, self.cube_m)
+            self._swept[fresh[_voxels_touched(core, self._paths[k])]] = True
+        self._pending = np.concatenate([self._pending, fresh])
+        self._extra = None
+        return fresh[inverse.reshape(-1)]
+
+    def _checkers(self) -> list[tuple[Any, NDArray[np.int64]]]:
+        """Checkers (with the ids of their rows) that together hold every unswept voxel."""
+        main_size = 0 if self._main is None else len(self._main[1])
+        if self._main is None or len(self._pending) > max(self.REBUILD_MIN, main_size // 4):
+            ids = np.flatnonzero(~self._swept).astype(np.int64)
+            self._main = (_voxel_checker(self.model, self._centres[ids], self.cube_m), ids)
+            self._pending = np.zeros(0, dtype=np.int64)
+            self._extra = None
+        if self._extra is None and len(self._pending):
+            ids = self._pending[~self._swept[self._pending]]
+            self._pending = ids
+            self._extra = (_voxel_checker(self.model, self._centres[ids], self.cube_m), ids)
+        return [c for c in (self._main, self._extra) if c is not None and len(c[1])]
+
+    def dropped(
+        self, centres: FloatArray, paths: Sequence[FloatArray], q: ArrayLike | None
+    ) -> NDArray[np.bool_] | None:
+        """As :func:`touched_voxels` over ``paths`` and ``q``; None if the cache cannot answer
+        (``paths`` is not the paths checked so far followed by new ones, or two centres' hashes
+        clash), then the caller computes it directly."""
+        n_old = len(self._paths)
+        if len(paths) < n_old or any(
+            a is not b for a, b in zip(self._paths, paths[:n_old], strict=True)
+        ):
+            return None
+        bits = centres.view(np.uint64).reshape(-1, 3)
+        hashes = _centre_hashes(bits)
+        ids = self._lookup(bits, hashes)
+        if ids is None:
+            return None
+        new = ids < 0
+        if new.any():
+            fresh = self._register(bits[new], hashes[new], centres[new])
+            if fresh is None:
+                return None
+            ids[new] = fresh
+        checkers = self._checkers() if len(paths) > n_old or q is not None else []
+        for path in paths[n_old:]:
+            for core, rows in checkers:
+                self._swept[rows[_voxels_touched(core, path)]] = True
+            self._paths.append(path)
+            self._boxes.append(None)
+        drop = self._swept[ids]
+        if q is not None:
+            here = np.zeros(len(self._swept), dtype=np.bool_)
+            for core, rows in checkers:
+                here[rows[_voxels_touched(core, None, q)]] = True
+            drop |= here[ids]
+        return drop
+
+
 class SweptSpace:
     """The paths (joint waypoints) the arm has executed, as space known to be empty.
 
@@ -690,6 +950,7 @@ class SweptSpace:
 
     def __init__(self) -> None:
         self._paths: list[FloatArray] = []
+        self._voxels: dict[float, _SweptVoxels] = {}
 
     def add_path(self, path: ArrayLike) -> None:
         """Remember ``path`` ``(K, 6)`` (rad); rows are checked at the step it is given with."""
@@ -705,6 +966,27 @@ class SweptSpace:
     def __len__(self) -> int:
         """Paths remembered."""
         return len(self._paths)
+
+    def dropped_voxels(
+        self, robot: UR5e, centres: FloatArray, cube_m: float, q: ArrayLike | None = None
+    ) -> NDArray[np.bool_] | None:
+        """``(N,)`` whether ``robot``'s arm intersects each voxel cube (centres ``(N, 3)``, edge
+        ``cube_m``) on a remembered path or at joints ``q``: :func:`touched_voxels` over
+        :attr:`paths`, from what earlier calls with this edge checked (only new paths and new
+        voxels are checked now); None when that cannot be used (a hash clash between two
+        centres), then :func:`touched_voxels` gives the answer."""
+        model = arm_model(robot)
+        cache = self._voxels.get(cube_m)
+        if cache is None or cache.model is not model:
+            cache = self._voxels[cube_m] = _SweptVoxels(model, _part_capsules(robot), cube_m)
+        points = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
+        try:
+            drop = cache.dropped(points, self._paths, q)
+        except ValueError:
+            drop = None  # bad centres: touched_voxels raises with the caller's row numbers
+        if drop is None:
+            del self._voxels[cube_m]
+        return drop
 
 
 _SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()
