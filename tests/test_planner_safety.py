@@ -275,3 +275,17 @@ def test_a_hash_clash_falls_back_to_checking_every_path(
     drop = touched_voxels(robot, block, grown, swept_space(robot).paths, q1)
     assert 0 < np.count_nonzero(drop) < len(block)
     np.testing.assert_array_equal(checker.voxel_centers, block[~drop])
+
+
+def test_batch_frames_of_the_swept_boxes_are_the_cores_frames(client: int) -> None:
+    """The frames the swept filter's boxes are computed from (all rows of a path at once) are
+    the core's ArmModel.frames to within 1e-12 m, for a robot off the origin with the seed
+    camera mount, at random joints."""
+    scene = resolve_scene("seed")
+    robot = UR5e(
+        client, base_in_world=scene.robot_base, flange_from_camera=scene.camera.flange_from_camera
+    )
+    rows = np.random.default_rng(0).uniform(-np.pi, np.pi, (50, 6))
+    batch = collision_module._ArmBounds.of(robot).frames(rows)
+    model = collision_module.arm_model(robot)
+    np.testing.assert_allclose(batch, np.stack([model.frames(r) for r in rows]), atol=1e-12)

@@ -46,10 +46,12 @@ from numpy.typing import ArrayLike, NDArray
 from applenbv import _core
 from applenbv.world.robot.kinematics import (
     ALLOWED_SELF_PAIRS,
+    N_JOINTS,
     NEVER_SELF_PAIRS,
     FloatArray,
     UR5e,
     check_point3,
+    dh_fixed,
 )
 
 __all__ = [
@@ -730,51 +732,94 @@ def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
     return _mix64(h ^ bits[:, 2])
 
 
-def _part_capsules(robot: UR5e) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
-    """Frame index, segment ends (in the frame) and radius of a capsule that contains each of
-    the arm's primitives, as the core bounds them: the axis and radius of a capsule or cylinder,
-    the centre and half diagonal of a box."""
-    names = list(robot.link_names)
-    frames, starts, ends, radii = [], [], [], []
-    for shape in robot.shapes:
-        p0, p1 = np.asarray(shape.p0, dtype=np.float64), np.asarray(shape.p1, dtype=np.float64)
-        if shape.kind == "box":
-            mid = (p0 + p1) / 2.0
-            half = (*shape.half_xy_m, float(np.linalg.norm(p1 - p0)) / 2.0)
-            p0, p1, radius = mid, mid, float(np.linalg.norm(half))
-        else:
-            radius = float(shape.radius)
-        frames.append(names.index(shape.link))
-        starts.append(p0)
-        ends.append(p1)
-        radii.append(radius)
-    return (
-        np.array(frames, dtype=np.int64),
-        np.array(starts, dtype=np.float64),
-        np.array(ends, dtype=np.float64),
-        np.array(radii, dtype=np.float64),
-    )
+@dataclass(frozen=True, eq=False)
+class _ArmBounds:
+    """What bounds the arm's primitives: for each, its frame and a capsule that contains it
+    (segment ends in the frame, radius) as the core bounds them (the axis and radius of a
+    capsule or cylinder, the centre and half diagonal of a box); and the fixed transforms of
+    the kinematics."""
 
+    frame: NDArray[np.int64]
+    start: FloatArray
+    end: FloatArray
+    radius: FloatArray
+    world_from_base: FloatArray
+    tool0_from_camera: FloatArray
+
+    @classmethod
+    def of(cls, robot: UR5e) -> _ArmBounds:
+        """The bounds of ``robot``."""
+        names = list(robot.link_names)
+        frames, starts, ends, radii = [], [], [], []
+        for shape in robot.shapes:
+            p0 = np.asarray(shape.p0, dtype=np.float64)
+            p1 = np.asarray(shape.p1, dtype=np.float64)
+            if shape.kind == "box":
+                mid = (p0 + p1) / 2.0
+                half = (*shape.half_xy_m, float(np.linalg.norm(p1 - p0)) / 2.0)
+                p0, p1, radius = mid, mid, float(np.linalg.norm(half))
+            else:
+                radius = float(shape.radius)
+            frames.append(names.index(shape.link))
+            starts.append(p0)
+            ends.append(p1)
+            radii.append(radius)
+        return cls(
+            np.array(frames, dtype=np.int64),
+            np.array(starts, dtype=np.float64),
+            np.array(ends, dtype=np.float64),
+            np.array(radii, dtype=np.float64),
+            np.asarray(robot.world_from_base, dtype=np.float64).copy(),
+            np.asarray(robot.tool0_from_camera, dtype=np.float64).copy(),
+        )
+
+    def frames(self, rows: FloatArray) -> FloatArray:
+        """``(R, 9, 4, 4)`` world poses of the frames of :attr:`UR5e.link_names` at each row of
+        joints (base, the six links, tool0, camera), as :meth:`applenbv._core.ArmModel.frames`
+        computes them, for all rows at once."""
+        n = len(rows)
+        out = np.empty((n, N_JOINTS + 3, 4, 4), dtype=np.float64)
+        t = np.broadcast_to(self.world_from_base, (n, 4, 4))
+        out[:, 0] = t
+        rz = np.zeros((n, 4, 4), dtype=np.float64)
+        rz[:, 2, 2] = rz[:, 3, 3] = 1.0
+        for i in range(N_JOINTS):
+            c, s = np.cos(rows[:, i]), np.sin(rows[:, i])
+            rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1] = c, -s, s, c
+            t = t @ rz
+            out[:, i + 1] = t
+            t = t @ _DH_FIXED[i]
+        out[:, N_JOINTS + 1] = t
+        out[:, N_JOINTS + 2] = t @ self.tool0_from_camera
+        return out
+
+
+_DH_FIXED: tuple[FloatArray, ...] = tuple(dh_fixed(i) for i in range(N_JOINTS))
 
 #: Margin (m) added to the boxes of :func:`_path_part_boxes` (far above any rounding).
 _BOX_MARGIN_M = 0.01
+#: Largest difference (m) between :meth:`_ArmBounds.frames` and the core's frames at which
+#: the batch is used (checked on three rows of every path; else the core's frames are used).
+_FRAMES_TOLERANCE_M = 1e-9
 
 
-def _path_part_boxes(
-    model: _core.ArmModel,
-    capsules: tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray],
-    path: FloatArray,
-) -> FloatArray:
+def _path_part_boxes(model: _core.ArmModel, bounds: _ArmBounds, path: FloatArray) -> FloatArray:
     """``(P, 2, 3)`` for each arm primitive the (min, max) corners of a box that holds it on
     every row of ``interpolate_path(path, SWEPT_STEP_RAD)`` (the rows the swept filter checks),
     grown by :data:`_BOX_MARGIN_M`."""
-    frame, start, end, radius = capsules
     rows = _core.interpolate_path(path, SWEPT_STEP_RAD)
-    poses = np.stack([model.frames(row) for row in rows])[:, frame]  # (R, P, 4, 4)
+    frames = bounds.frames(rows)
+    probe = sorted({0, len(rows) // 2, len(rows) - 1})
+    if any(
+        np.abs(frames[k] - np.asarray(model.frames(rows[k]))).max() > _FRAMES_TOLERANCE_M
+        for k in probe
+    ):
+        frames = np.stack([np.asarray(model.frames(row)) for row in rows])
+    poses = frames[:, bounds.frame]  # (R, P, 4, 4)
     rotation, origin = poses[..., :3, :3], poses[..., :3, 3]
-    a = np.einsum("rpij,pj->rpi", rotation, start) + origin
-    b = np.einsum("rpij,pj->rpi", rotation, end) + origin
-    grow = (radius + _BOX_MARGIN_M)[:, None]
+    a = (rotation @ bounds.start[:, :, None])[..., 0] + origin
+    b = (rotation @ bounds.end[:, :, None])[..., 0] + origin
+    grow = (bounds.radius + _BOX_MARGIN_M)[:, None]
     low = np.minimum(a.min(axis=0), b.min(axis=0)) - grow
     high = np.maximum(a.max(axis=0), b.max(axis=0)) + grow
     return np.stack([low, high], axis=1)
@@ -797,8 +842,8 @@ class _SweptVoxels:
     ----------
     model : applenbv._core.ArmModel
         The robot's model (:func:`arm_model`); the cache is only valid for it.
-    capsules : tuple of numpy.ndarray
-        Its primitives' bounding capsules (:func:`_part_capsules`).
+    bounds : _ArmBounds
+        Its primitives' bounding capsules and kinematics (:meth:`_ArmBounds.of`).
     cube_m : float
         Edge of the voxel cubes (m).
     """
@@ -810,11 +855,11 @@ class _SweptVoxels:
     def __init__(
         self,
         model: _core.ArmModel,
-        capsules: tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray],
+        bounds: _ArmBounds,
         cube_m: float,
     ) -> None:
         self.model = model
-        self.capsules = capsules
+        self.bounds = bounds
         self.cube_m = cube_m
         self._bits: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
         self._centres: FloatArray = np.zeros((0, 3), dtype=np.float64)
@@ -835,9 +880,10 @@ class _SweptVoxels:
         if not len(self._sorted_hashes):
             return ids
         order = np.argsort(hashes)
-        pos = np.searchsorted(self._sorted_hashes, hashes[order])
+        ordered = hashes[order]
+        pos = np.searchsorted(self._sorted_hashes, ordered)
         pos[pos == len(self._sorted_hashes)] = 0
-        hit = self._sorted_hashes[pos] == hashes[order]
+        hit = self._sorted_hashes[pos] == ordered
         rows = order[hit]
         found = self._sorted_ids[pos[hit]]
         if not np.array_equal(self._bits[found], bits[rows]):
@@ -848,7 +894,7 @@ class _SweptVoxels:
     def _path_boxes(self, k: int) -> FloatArray:
         boxes = self._boxes[k]
         if boxes is None:
-            boxes = self._boxes[k] = _path_part_boxes(self.model, self.capsules, self._paths[k])
+            boxes = self._boxes[k] = _path_part_boxes(self.model, self.bounds, self._paths[k])
         return boxes
 
     def _register(
@@ -978,7 +1024,7 @@ class SweptSpace:
         model = arm_model(robot)
         cache = self._voxels.get(cube_m)
         if cache is None or cache.model is not model:
-            cache = self._voxels[cube_m] = _SweptVoxels(model, _part_capsules(robot), cube_m)
+            cache = self._voxels[cube_m] = _SweptVoxels(model, _ArmBounds.of(robot), cube_m)
         points = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
         try:
             drop = cache.dropped(points, self._paths, q)
