@@ -16,7 +16,12 @@ from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
 from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
-from applenbv.planners.safety import CanopyRegion, UnseenCanopy, unknown_canopy_centers
+from applenbv.planners.safety import (
+    CanopyRegion,
+    CanopyTracker,
+    UnseenCanopy,
+    unknown_canopy_centers,
+)
 from applenbv.world.robot import UR5e, plan_motion
 from applenbv.world.robot import collision as collision_module
 from applenbv.world.robot.collision import (
@@ -139,6 +144,50 @@ def test_every_view_planner_config_carries_the_rule() -> None:
         MotionSafetyConfig(voxel_padding_m=math.nan)
     with pytest.raises(ValueError, match="unknown_is_obstacle"):
         MotionSafetyConfig(unknown_is_obstacle=1)  # type: ignore[arg-type]
+
+
+def _patch_map(size_m: float, patches: list[tuple[float, float, float]]) -> VoxelMap:
+    """A map of square 10 cm patches facing -x (centre x, y, z) seen from the origin."""
+    vmap = VoxelMap(size_m)
+    for x, y, z in patches:
+        ys, zs = np.meshgrid(np.arange(-0.05, 0.05, 0.004) + y, np.arange(-0.05, 0.05, 0.004) + z)
+        points = np.stack([np.full(ys.size, x), ys.ravel(), zs.ravel()], axis=1)
+        vmap.insert_scan(points, np.array([0.0, y, z]), max_range_m=5.0)
+    return vmap
+
+
+def test_canopy_tracker_region_is_the_distance_transforms_region_map_after_map() -> None:
+    """Fed maps whose occupied voxels come, go, spread far out, vanish and change size, the
+    tracker's region (counts of the balls of the voxels that changed) is CanopyRegion.of's
+    (a distance transform of the whole grown box), same box and same cells, every time; and
+    its unknown cells are unknown_canopy_centers'."""
+    sequence = [
+        _patch_map(VOXEL_M, [(0.5, 0.0, 0.5)]),
+        _patch_map(VOXEL_M, [(0.5, 0.0, 0.5), (0.55, 0.12, 0.5)]),
+        _patch_map(VOXEL_M, [(0.55, 0.12, 0.5), (0.6, -0.1, 0.4)]),  # the first patch went
+        _patch_map(VOXEL_M, [(0.6, -0.1, 0.4), (1.5, 0.8, 1.2)]),  # beyond the kept counts
+        VoxelMap(VOXEL_M),
+        _patch_map(0.02, [(0.5, 0.0, 0.5)]),
+        _patch_map(0.02, [(0.5, 0.02, 0.5)]),
+    ]
+    for margin in (0.05, 0.1499999995):
+        tracker = CanopyTracker(margin)
+        for vmap in sequence:
+            expected = CanopyRegion.of(vmap, margin)
+            found = tracker.region(vmap)
+            if expected is None:
+                assert found is None
+                continue
+            assert found is not None
+            np.testing.assert_array_equal(found.key_min, expected.key_min)
+            np.testing.assert_array_equal(found.mask, expected.mask)
+            assert found.mask.any()
+            assert not found.mask.all()
+            np.testing.assert_array_equal(
+                tracker.unknown_centers(vmap), unknown_canopy_centers(vmap, margin)
+            )
+    with pytest.raises(ValueError, match="margin_m"):
+        CanopyTracker(-0.01)
 
 
 def test_swept_space_keeps_paths_in_order() -> None:

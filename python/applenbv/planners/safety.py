@@ -19,6 +19,7 @@ the cells in front of the tree's near face, caught more unseen branches but refu
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ __all__ = [
     "MAX_CANOPY_CELLS",
     "WRIST_OFFSETS_M",
     "CanopyRegion",
+    "CanopyTracker",
     "UnseenCanopy",
     "unknown_canopy_centers",
 ]
@@ -50,6 +52,27 @@ def _check_margin(margin_m: float) -> float:
     if isinstance(margin_m, bool) or not (np.isfinite(margin_m) and margin_m >= 0.0):
         raise ValueError(f"margin_m must be a finite distance >= 0 (m), got {margin_m!r}")
     return float(margin_m)
+
+
+def _grown_box(keys: IntArray, margin: float, size: float) -> tuple[IntArray, tuple[int, ...]]:
+    """First key and shape of the box of ``keys`` grown by ``floor(margin / size)`` cells.
+
+    Raises
+    ------
+    ValueError
+        If the box has more than :data:`MAX_CANOPY_CELLS` cells.
+    """
+    grow = int(np.floor(margin / size + 1e-9))
+    lo = keys.min(axis=0) - grow
+    dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
+    n_cells = int(np.prod(dims))
+    if n_cells > MAX_CANOPY_CELLS:
+        raise ValueError(
+            f"the box of the map's occupied voxels grown by margin_m={margin} m has {n_cells} "
+            f"cells, more than MAX_CANOPY_CELLS={MAX_CANOPY_CELLS}: give the map the tree "
+            "only, larger voxels or a smaller margin"
+        )
+    return lo, dims
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,16 +110,7 @@ class CanopyRegion:
         if len(keys) == 0:
             return None
         size = float(voxel_map.voxel_size_m)
-        grow = int(np.floor(margin / size + 1e-9))
-        lo = keys.min(axis=0) - grow
-        dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
-        n_cells = int(np.prod(dims))
-        if n_cells > MAX_CANOPY_CELLS:
-            raise ValueError(
-                f"the box of the map's occupied voxels grown by margin_m={margin} m has {n_cells} "
-                f"cells, more than MAX_CANOPY_CELLS={MAX_CANOPY_CELLS}: give the map the tree "
-                "only, larger voxels or a smaller margin"
-            )
+        lo, dims = _grown_box(keys, margin, size)
         local = keys - lo
         empty = np.ones(dims, dtype=np.bool_)
         empty[local[:, 0], local[:, 1], local[:, 2]] = False
@@ -159,6 +173,134 @@ class UnseenCanopy:
         return bool(np.any(self.contains(points)))
 
 
+class CanopyTracker:
+    """The canopy region of a map that changes scan by scan, kept up to date.
+
+    For every cell near the map's occupied voxels it keeps how many occupied voxels lie within
+    the margin of it (the cells of a ball around each voxel: every offset whose distance
+    ``sqrt(dx² + dy² + dz²) · voxel_size_m`` is within ``margin_m + 1e-9``, the test of
+    :meth:`CanopyRegion.of` on its Euclidean distance transform). Each call compares the map's
+    occupied voxels with those of the previous call and adds or removes the balls of the ones
+    that came or went, so a scan that changed a few voxels costs a few balls instead of a
+    distance transform of the whole box. The region (the cells with a count, in the same grown
+    box) is that of :meth:`CanopyRegion.of`, cell for cell.
+
+    Parameters
+    ----------
+    margin_m : float
+        The canopy margin (m), >= 0.
+
+    Raises
+    ------
+    ValueError
+        If ``margin_m`` is negative or not finite.
+    """
+
+    #: Cells of room added on each side when the counts grow to hold more of the map.
+    SLACK_CELLS = 16
+
+    def __init__(self, margin_m: float) -> None:
+        self.margin_m = _check_margin(margin_m)
+        self._size: float | None = None
+        self._ball: NDArray[np.int32] = np.zeros((1, 1, 1), dtype=np.int32)
+        self._reach = 0
+        self._counts: NDArray[np.int32] = np.zeros((0, 0, 0), dtype=np.int32)
+        self._origin: IntArray = np.zeros(3, dtype=np.int64)
+        self._keys: IntArray = np.zeros((0, 3), dtype=np.int64)
+
+    def _start(self, size: float) -> None:
+        """Forget everything and take the ball of a map of voxel size ``size``."""
+        threshold = self.margin_m + 1e-9
+
+        def within(d2: int) -> bool:  # the test of CanopyRegion.of at a squared cell distance
+            return bool(np.sqrt(np.float64(d2)) * size <= threshold)
+
+        limit = int((threshold / size) ** 2)  # then the largest squared distance within
+        while limit > 0 and not within(limit):
+            limit -= 1
+        while within(limit + 1):
+            limit += 1
+        reach = math.isqrt(limit)
+        offsets = np.arange(-reach, reach + 1)
+        d2 = offsets[:, None, None] ** 2 + offsets[None, :, None] ** 2 + offsets[None, None, :] ** 2
+        self._size, self._reach = size, reach
+        self._ball = (d2 <= limit).astype(np.int32)
+        self._counts = np.zeros((0, 0, 0), dtype=np.int32)
+        self._origin = np.zeros(3, dtype=np.int64)
+        self._keys = np.zeros((0, 3), dtype=np.int64)
+
+    def _hold(self, keys: IntArray) -> None:
+        """Grow the counts (keeping them) until they hold the ball of every key."""
+        low, high = keys.min(axis=0) - self._reach, keys.max(axis=0) + self._reach
+        end = self._origin + np.array(self._counts.shape)
+        if self._counts.size and np.all(low >= self._origin) and np.all(high < end):
+            return
+        if self._counts.size:
+            low, high = np.minimum(low, self._origin), np.maximum(high, end - 1)
+        origin = low - self.SLACK_CELLS
+        shape = tuple(int(d) for d in high + self.SLACK_CELLS - origin + 1)
+        counts = np.zeros(shape, dtype=np.int32)
+        if self._counts.size:
+            at = self._origin - origin
+            counts[
+                at[0] : at[0] + self._counts.shape[0],
+                at[1] : at[1] + self._counts.shape[1],
+                at[2] : at[2] + self._counts.shape[2],
+            ] = self._counts
+        self._counts, self._origin = counts, origin
+
+    def _stamp(self, keys: IntArray, sign: int) -> None:
+        ball = self._ball if sign > 0 else -self._ball
+        width = 2 * self._reach + 1
+        for x, y, z in (keys - self._origin - self._reach).tolist():
+            self._counts[x : x + width, y : y + width, z : z + width] += ball
+
+    def _packed(self, keys: IntArray) -> IntArray:
+        return np.ravel_multi_index(tuple((keys - self._origin).T), self._counts.shape)
+
+    def region(self, voxel_map: VoxelMap) -> CanopyRegion | None:
+        """The canopy region of ``voxel_map`` now (:meth:`CanopyRegion.of`).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`CanopyRegion.of`.
+        """
+        size = float(voxel_map.voxel_size_m)
+        keys = np.asarray(voxel_map.occupied_keys(), dtype=np.int64).reshape(-1, 3)
+        if len(keys) == 0:
+            self._start(size)
+            return None
+        lo, dims = _grown_box(keys, self.margin_m, size)
+        if size != self._size:
+            self._start(size)
+        self._hold(keys)
+        now = self._packed(keys)
+        before = self._packed(self._keys) if len(self._keys) else now[:0]
+        added = keys[~np.isin(now, before, assume_unique=True)]
+        removed = self._keys[~np.isin(before, now, assume_unique=True)]
+        self._stamp(removed, -1)
+        self._stamp(added, +1)
+        self._keys = keys
+        at = lo - self._origin
+        counts = self._counts[
+            at[0] : at[0] + dims[0], at[1] : at[1] + dims[1], at[2] : at[2] + dims[2]
+        ]
+        return CanopyRegion(lo, counts > 0, size)
+
+    def unknown_centers(self, voxel_map: VoxelMap) -> FloatArray:
+        """:func:`unknown_canopy_centers` of ``voxel_map`` now, from :meth:`region`."""
+        return _unknown_centers(voxel_map, self.region(voxel_map))
+
+
+def _unknown_centers(voxel_map: VoxelMap, region: CanopyRegion | None) -> FloatArray:
+    if region is None:
+        return np.zeros((0, 3), dtype=np.float64)
+    centres = (np.argwhere(region.mask) + region.key_min + 0.5) * region.voxel_size_m
+    states = np.asarray(voxel_map.query(centres))
+    return np.ascontiguousarray(centres[states == VoxelMap.UNKNOWN], dtype=np.float64)
+
+
 def unknown_canopy_centers(voxel_map: VoxelMap, margin_m: float) -> FloatArray:
     """Centres ``(key + 0.5) * voxel_size_m`` (m) of every cell of the unseen canopy (module
     docs), ``(U, 3)`` in key order (x slowest); ``(0, 3)`` for a map without occupied voxels.
@@ -168,9 +310,4 @@ def unknown_canopy_centers(voxel_map: VoxelMap, margin_m: float) -> FloatArray:
     ValueError
         As :meth:`CanopyRegion.of`.
     """
-    region = CanopyRegion.of(voxel_map, margin_m)
-    if region is None:
-        return np.zeros((0, 3), dtype=np.float64)
-    centres = (np.argwhere(region.mask) + region.key_min + 0.5) * region.voxel_size_m
-    states = np.asarray(voxel_map.query(centres))
-    return np.ascontiguousarray(centres[states == VoxelMap.UNKNOWN], dtype=np.float64)
+    return _unknown_centers(voxel_map, CanopyRegion.of(voxel_map, margin_m))
