@@ -338,3 +338,25 @@ def test_batch_frames_of_the_swept_boxes_are_the_cores_frames(client: int) -> No
     batch = collision_module._ArmBounds.of(robot).frames(rows)
     model = collision_module.arm_model(robot)
     np.testing.assert_allclose(batch, np.stack([model.frames(r) for r in rows]), atol=1e-12)
+
+
+def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:
+    """The swept filter's hash index gives the id of every hash added (over many additions
+    that grow the table, and runs of equal home slots at the table's end that wrap to its
+    start) and -1 for any other hash."""
+    rng = np.random.default_rng(5)
+    index = collision_module._HashIndex()
+    added: dict[int, int] = {}
+    batches = [rng.integers(0, 2**63, 20_000, dtype=np.int64).astype(np.uint64) * np.uint64(2)]
+    batches += [rng.integers(0, 2**63, 700, dtype=np.int64).astype(np.uint64) for _ in range(8)]
+    batches += [np.uint64(2**64 - 1) - np.arange(600, dtype=np.uint64)]  # all home in the last slot
+    for batch in batches:
+        fresh = np.array([h for h in np.unique(batch).tolist() if h not in added], dtype=np.uint64)
+        ids = np.arange(len(added), len(added) + len(fresh))
+        index.add(fresh, ids)
+        added.update(zip(fresh.tolist(), ids.tolist(), strict=True))
+        known = np.array(list(added), dtype=np.uint64)
+        np.testing.assert_array_equal(index.find(known), np.array(list(added.values())))
+        other = rng.integers(0, 2**63, 5000, dtype=np.int64).astype(np.uint64) * np.uint64(2) + 1
+        other = other[[h not in added for h in other.tolist()]]
+        assert np.all(index.find(other) == -1)

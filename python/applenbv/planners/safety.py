@@ -256,7 +256,8 @@ class CanopyTracker:
             self._counts[x : x + width, y : y + width, z : z + width] += ball
 
     def _packed(self, keys: IntArray) -> IntArray:
-        return np.ravel_multi_index(tuple((keys - self._origin).T), self._counts.shape)
+        packed: IntArray = np.ravel_multi_index(tuple((keys - self._origin).T), self._counts.shape)
+        return packed
 
     def region(self, voxel_map: VoxelMap) -> CanopyRegion | None:
         """The canopy region of ``voxel_map`` now (:meth:`CanopyRegion.of`).

@@ -732,6 +732,86 @@ def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
     return _mix64(h ^ bits[:, 2])
 
 
+class _HashIndex:
+    """Ids of distinct 64-bit hashes in an open-addressing table with linear probing, with
+    every operation vectorised: a hash's home slot is its top bits, and a lookup walks from it
+    to the first empty slot. The table is kept at most a quarter full."""
+
+    def __init__(self) -> None:
+        self._bits = 0
+        self._keys: NDArray[np.uint64] = np.zeros(1, dtype=np.uint64)
+        self._ids: NDArray[np.int64] = np.full(1, -1, dtype=np.int64)
+        self._n = 0
+
+    def _home(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
+        if self._bits == 0:
+            return np.zeros(len(hashes), dtype=np.int64)
+        return (hashes >> np.uint64(64 - self._bits)).astype(np.int64)
+
+    def find(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
+        """The id of each hash, -1 for one not in the index."""
+        found = np.full(len(hashes), -1, dtype=np.int64)
+        if self._n == 0:
+            return found
+        mask = len(self._keys) - 1
+        slot = self._home(hashes)
+        todo = np.arange(len(hashes))
+        while len(todo):
+            at = slot[todo]
+            ids = self._ids[at]
+            match = (ids >= 0) & (self._keys[at] == hashes[todo])
+            found[todo[match]] = ids[match]
+            todo = todo[(ids >= 0) & ~match]
+            slot[todo] = (slot[todo] + 1) & mask
+        return found
+
+    def add(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
+        """Add distinct hashes none of which is in the index, with their ids."""
+        if 4 * (self._n + len(hashes)) > len(self._keys):
+            used = self._ids >= 0
+            every = np.concatenate([self._keys[used], hashes])
+            every_ids = np.concatenate([self._ids[used], ids])
+            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length() + 1))
+            return
+        self._probe_in(hashes, ids)
+
+    def _probe_in(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
+        """Put each hash at the first free slot from its home, wrapping at the end."""
+        mask = len(self._keys) - 1
+        slot = self._home(hashes)
+        todo = np.arange(len(hashes))
+        while len(todo):
+            at = slot[todo]
+            free = self._ids[at] < 0
+            # of several hashes bound for one free slot, the first takes it
+            taken, first = np.unique(at[free], return_index=True)
+            winners = todo[free][first]
+            self._keys[taken], self._ids[taken] = hashes[winners], ids[winners]
+            placed = np.zeros(len(hashes), dtype=np.bool_)
+            placed[winners] = True
+            todo = todo[~placed[todo]]
+            slot[todo] = (slot[todo] + 1) & mask
+        self._n += len(hashes)
+
+    def _rebuild(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64], bits: int) -> None:
+        """A table of ``2**bits`` slots holding ``hashes``, placed in home-slot order (each at
+        the first free slot from its home: ``max(home, previous + 1)``); the few that would
+        run past the end are then probed in from the start."""
+        self._bits = bits
+        home = self._home(hashes)
+        order = np.argsort(home, kind="stable")
+        rank = np.arange(len(hashes))
+        slot = np.maximum.accumulate(home[order] - rank) + rank
+        size = 1 << bits
+        fits = slot < size
+        self._keys = np.zeros(size, dtype=np.uint64)
+        self._ids = np.full(size, -1, dtype=np.int64)
+        placed = order[fits]
+        self._keys[slot[fits]], self._ids[slot[fits]] = hashes[placed], ids[placed]
+        self._n = len(placed)
+        self._probe_in(hashes[order[~fits]], ids[order[~fits]])
+
+
 @dataclass(frozen=True, eq=False)
 class _ArmBounds:
     """What bounds the arm's primitives: for each, its frame and a capsule that contains it
@@ -831,12 +911,14 @@ class _SweptVoxels:
     Whether the arm on a path intersects a voxel cube depends on the path, the cube's centre and
     its edge only: the core tests every voxel whose cube overlaps an arm primitive's box on its
     own, whatever else the world holds. So the answer of each (path, voxel) pair is kept: every
-    voxel centre given is registered (identified by the exact bits of its centre) with whether a
-    checked path touches it, and a call checks only what it has not checked before: new paths
-    against every registered voxel not yet swept (in one checker of them, rebuilt when many
-    voxels were registered after it), and new voxels against the earlier paths whose primitives'
-    boxes (:func:`_path_part_boxes`, which hold the arm on every checked row) reach them. The
-    answers are those of :func:`touched_voxels` over every path, bit for bit.
+    voxel centre given is registered (identified by the exact bits of its centre, found through
+    a hash of them, :class:`_HashIndex`) with whether a checked path touches it, and a call
+    checks only what it has not checked before: a new path against every registered voxel not
+    yet swept (one kept checker of them, rebuilt once :attr:`REBUILD_AFTER` voxels came after
+    it; those that came after it only where the path's primitives' boxes reach them), and a new
+    voxel against the paths whose boxes reach it (:func:`_path_part_boxes`: boxes that hold
+    each primitive on every checked row). A voxel a path's boxes do not reach cannot be touched
+    on it, so the answers are those of :func:`touched_voxels` over every path, bit for bit.
 
     Parameters
     ----------
@@ -849,8 +931,8 @@ class _SweptVoxels:
     """
 
     #: Voxels registered after the checker of every unswept voxel was built beyond which it is
-    #: rebuilt (at least this many, and at least a quarter of its size).
-    REBUILD_MIN = 4096
+    #: rebuilt (until then a new path checks them one by one against its primitives' boxes).
+    REBUILD_AFTER = 4096
 
     def __init__(
         self,
@@ -861,34 +943,57 @@ class _SweptVoxels:
         self.model = model
         self.bounds = bounds
         self.cube_m = cube_m
-        self._bits: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
-        self._centres: FloatArray = np.zeros((0, 3), dtype=np.float64)
-        self._swept: NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
-        self._sorted_hashes: NDArray[np.uint64] = np.zeros(0, dtype=np.uint64)
-        self._sorted_ids: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        # the registered voxels by id, in buffers with room for more (``_n`` rows used)
+        self._n = 0
+        self._bits_buffer: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
+        self._centres_buffer: FloatArray = np.zeros((0, 3), dtype=np.float64)
+        self._swept_buffer: NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
+        self._index = _HashIndex()
         self._paths: list[FloatArray] = []
         self._boxes: list[FloatArray | None] = []
         self._main: tuple[Any, NDArray[np.int64]] | None = None
         self._pending: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
-        self._extra: tuple[Any, NDArray[np.int64]] | None = None
+
+    @property
+    def _bits(self) -> NDArray[np.uint64]:
+        return self._bits_buffer[: self._n]
+
+    @property
+    def _centres(self) -> FloatArray:
+        return self._centres_buffer[: self._n]
+
+    @property
+    def _swept(self) -> NDArray[np.bool_]:
+        return self._swept_buffer[: self._n]
+
+    def _append(self, bits: NDArray[np.uint64], centres: FloatArray) -> NDArray[np.int64]:
+        """Ids of new rows appended to the registry (not swept)."""
+        start, end = self._n, self._n + len(bits)
+        if end > len(self._bits_buffer):
+            room = max(end, 2 * len(self._bits_buffer))
+            grown_bits = np.zeros((room, 3), dtype=np.uint64)
+            grown_centres = np.zeros((room, 3), dtype=np.float64)
+            grown_swept = np.zeros(room, dtype=np.bool_)
+            grown_bits[:start], grown_centres[:start] = self._bits, self._centres
+            grown_swept[:start] = self._swept
+            self._bits_buffer, self._centres_buffer = grown_bits, grown_centres
+            self._swept_buffer = grown_swept
+        self._bits_buffer[start:end], self._centres_buffer[start:end] = bits, centres
+        self._swept_buffer[start:end] = False
+        self._n = end
+        return np.arange(start, end, dtype=np.int64)
 
     def _lookup(
         self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64]
     ) -> NDArray[np.int64] | None:
         """Registered id of each row (-1 if new); None if a hash matched other bits."""
-        ids = np.full(len(bits), -1, dtype=np.int64)
-        if not len(self._sorted_hashes):
-            return ids
-        order = np.argsort(hashes)
-        ordered = hashes[order]
-        pos = np.searchsorted(self._sorted_hashes, ordered)
-        pos[pos == len(self._sorted_hashes)] = 0
-        hit = self._sorted_hashes[pos] == ordered
-        rows = order[hit]
-        found = self._sorted_ids[pos[hit]]
-        if not np.array_equal(self._bits[found], bits[rows]):
-            return None
-        ids[rows] = found
+        ids = self._index.find(hashes)
+        if self._n:
+            found = self._bits[np.maximum(ids, 0)]
+            new = ids < 0
+            found[new] = bits[new]  # nothing to confirm for a new row
+            if not np.array_equal(found, bits):
+                return None
         return ids
 
     def _path_boxes(self, k: int) -> FloatArray:
@@ -897,62 +1002,84 @@ class _SweptVoxels:
             boxes = self._boxes[k] = _path_part_boxes(self.model, self.bounds, self._paths[k])
         return boxes
 
+    def _near(self, ids: NDArray[np.int64], boxes: FloatArray) -> NDArray[np.int64]:
+        """The voxels of ``ids`` whose cube overlaps one of ``boxes`` ``(P, 2, 3)``: the only
+        ones the arm can intersect where the boxes hold it."""
+        half = self.cube_m / 2.0
+        points = self._centres[ids]
+        # first the box around them all, then each one
+        inside = np.all(
+            (points - half <= boxes[:, 1].max(axis=0)) & (points + half >= boxes[:, 0].min(axis=0)),
+            axis=1,
+        )
+        ids, points = ids[inside], points[inside][:, None, :]
+        near: NDArray[np.bool_] = (points - half <= boxes[None, :, 1, :]) & (
+            points + half >= boxes[None, :, 0, :]
+        )
+        hit: NDArray[np.bool_] = np.any(np.all(near, axis=2), axis=1)
+        return ids[hit]
+
+    def _sweep_few(
+        self, ids: NDArray[np.int64], path: FloatArray | None, q: ArrayLike | None = None
+    ) -> NDArray[np.int64]:
+        """The voxels of ``ids`` the arm intersects on ``path`` (or at ``q``), in a checker of
+        them alone."""
+        if not len(ids):
+            return ids
+        core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
+        return ids[_voxels_touched(core, path, q)]
+
+    def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
+        """The checker of every unswept voxel registered when it was built (with their ids),
+        rebuilt when many voxels were registered after it (:attr:`_pending`)."""
+        if self._main is None or len(self._pending) > self.REBUILD_AFTER:
+            ids = np.flatnonzero(~self._swept).astype(np.int64)
+            core = _voxel_checker(self.model, self._centres[ids], self.cube_m) if len(ids) else None
+            self._main = (core, ids)
+            self._pending = np.zeros(0, dtype=np.int64)
+        return self._main
+
+    def _sweep_registered(
+        self, path: FloatArray | None, q: ArrayLike | None = None
+    ) -> NDArray[np.int64]:
+        """Every registered unswept voxel the arm intersects on ``path`` (or at ``q``): the
+        main checker's, and those registered after it that lie near the arm."""
+        core, rows = self._main_checker()
+        touched = rows[_voxels_touched(core, path, q)] if core is not None else rows[:0]
+        self._pending = self._pending[~self._swept[self._pending]]
+        boxes = (
+            self._path_boxes(len(self._paths) - 1)
+            if path is not None
+            else _path_part_boxes(self.model, self.bounds, np.asarray(q, dtype=np.float64)[None])
+        )
+        late = self._sweep_few(self._near(self._pending, boxes), path, q)
+        return np.concatenate([touched, late])
+
     def _register(
         self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64], centres: FloatArray
     ) -> NDArray[np.int64] | None:
-        """Register new rows, checked against the paths so far; their ids (a repeated row gets
-        one id), None on a hash clash."""
+        """Register new rows, checked against every path so far (those whose primitives' boxes
+        reach them); their ids (a repeated row gets one id), None on a hash clash."""
         unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
         if not np.array_equal(bits[first][inverse.reshape(-1)], bits):
             return None
-        start = len(self._bits)
-        fresh = np.arange(start, start + len(unique), dtype=np.int64)
-        points = centres[first]
-        self._bits = np.concatenate([self._bits, bits[first]])
-        self._centres = np.concatenate([self._centres, points])
-        self._swept = np.concatenate([self._swept, np.zeros(len(unique), dtype=np.bool_)])
-        hashes_all = np.concatenate([self._sorted_hashes, unique])
-        ids_all = np.concatenate([self._sorted_ids, fresh])
-        order = np.argsort(hashes_all, kind="stable")
-        self._sorted_hashes, self._sorted_ids = hashes_all[order], ids_all[order]
-        half = self.cube_m / 2.0
-        low, high = points - half, points + half
-        core = None
-        for k in range(len(self._paths)):
-            boxes = self._path_boxes(k)
+        fresh = self._append(bits[first], centres[first])
+        self._index.add(unique, fresh)
+        for k, path in enumerate(self._paths):
             # a cube the arm intersects on the path overlaps one of its primitives' boxes
-            near = (low[:, None, :] <= boxes[None, :, 1, :]) & (
-                high[:, None, :] >= boxes[None, :, 0, :]
-            )
-            if not near.all(axis=2).any():
-                continue
-            if core is None:
-                core = _voxel_checker(self.model, points, self.cube_m)
-            self._swept[fresh[_voxels_touched(core, self._paths[k])]] = True
+            self._swept[self._sweep_few(self._near(fresh, self._path_boxes(k)), path)] = True
         self._pending = np.concatenate([self._pending, fresh])
-        self._extra = None
         return fresh[inverse.reshape(-1)]
-
-    def _checkers(self) -> list[tuple[Any, NDArray[np.int64]]]:
-        """Checkers (with the ids of their rows) that together hold every unswept voxel."""
-        main_size = 0 if self._main is None else len(self._main[1])
-        if self._main is None or len(self._pending) > max(self.REBUILD_MIN, main_size // 4):
-            ids = np.flatnonzero(~self._swept).astype(np.int64)
-            self._main = (_voxel_checker(self.model, self._centres[ids], self.cube_m), ids)
-            self._pending = np.zeros(0, dtype=np.int64)
-            self._extra = None
-        if self._extra is None and len(self._pending):
-            ids = self._pending[~self._swept[self._pending]]
-            self._pending = ids
-            self._extra = (_voxel_checker(self.model, self._centres[ids], self.cube_m), ids)
-        return [c for c in (self._main, self._extra) if c is not None and len(c[1])]
 
     def dropped(
         self, centres: FloatArray, paths: Sequence[FloatArray], q: ArrayLike | None
     ) -> NDArray[np.bool_] | None:
         """As :func:`touched_voxels` over ``paths`` and ``q``; None if the cache cannot answer
         (``paths`` is not the paths checked so far followed by new ones, or two centres' hashes
-        clash), then the caller computes it directly."""
+        clash), then the caller computes it directly.
+
+        Every (path, voxel) pair is checked once: a new path against every voxel registered
+        before it, a new voxel against every path so far."""
         n_old = len(self._paths)
         if len(paths) < n_old or any(
             a is not b for a, b in zip(self._paths, paths[:n_old], strict=True)
@@ -963,23 +1090,20 @@ class _SweptVoxels:
         ids = self._lookup(bits, hashes)
         if ids is None:
             return None
+        for path in paths[n_old:]:
+            self._paths.append(path)
+            self._boxes.append(None)
+            self._swept[self._sweep_registered(path)] = True
         new = ids < 0
         if new.any():
             fresh = self._register(bits[new], hashes[new], centres[new])
             if fresh is None:
                 return None
             ids[new] = fresh
-        checkers = self._checkers() if len(paths) > n_old or q is not None else []
-        for path in paths[n_old:]:
-            for core, rows in checkers:
-                self._swept[rows[_voxels_touched(core, path)]] = True
-            self._paths.append(path)
-            self._boxes.append(None)
         drop = self._swept[ids]
         if q is not None:
             here = np.zeros(len(self._swept), dtype=np.bool_)
-            for core, rows in checkers:
-                here[rows[_voxels_touched(core, None, q)]] = True
+            here[self._sweep_registered(None, q)] = True
             drop |= here[ids]
         return drop
 
