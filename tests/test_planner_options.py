@@ -144,6 +144,7 @@ def test_a_views_table_written_before_a_later_column_still_reads(tmp_path: Path)
     write_rows(path, [dict.fromkeys([*old_columns, "mystery"], "1")], [*old_columns, "mystery"])
     with pytest.raises(ValueError, match="written by another version"):
         read_rows(path, VIEW_COLUMNS)
-    write_rows(path, [dict.fromkeys(old_columns[:-1], "1")], old_columns[:-1])
+    lacking = [c for c in old_columns if c != "collisions"]  # not a column added later
+    write_rows(path, [dict.fromkeys(lacking, "1")], lacking)
     with pytest.raises(ValueError, match="written by another version"):
         read_rows(path, VIEW_COLUMNS)

@@ -16,13 +16,20 @@ from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
 from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
-from applenbv.planners.safety import CanopyRegion, UnseenCanopy, unknown_canopy_centers
+from applenbv.planners.safety import (
+    CanopyRegion,
+    CanopyTracker,
+    UnseenCanopy,
+    unknown_canopy_centers,
+)
 from applenbv.world.robot import UR5e, plan_motion
+from applenbv.world.robot import collision as collision_module
 from applenbv.world.robot.collision import (
     CollisionChecker,
     PerceivedWorld,
     SweptSpace,
     swept_space,
+    touched_voxels,
 )
 from applenbv.world.specs import resolve_scene
 
@@ -139,6 +146,50 @@ def test_every_view_planner_config_carries_the_rule() -> None:
         MotionSafetyConfig(unknown_is_obstacle=1)  # type: ignore[arg-type]
 
 
+def _patch_map(size_m: float, patches: list[tuple[float, float, float]]) -> VoxelMap:
+    """A map of square 10 cm patches facing -x (centre x, y, z) seen from the origin."""
+    vmap = VoxelMap(size_m)
+    for x, y, z in patches:
+        ys, zs = np.meshgrid(np.arange(-0.05, 0.05, 0.004) + y, np.arange(-0.05, 0.05, 0.004) + z)
+        points = np.stack([np.full(ys.size, x), ys.ravel(), zs.ravel()], axis=1)
+        vmap.insert_scan(points, np.array([0.0, y, z]), max_range_m=5.0)
+    return vmap
+
+
+def test_canopy_tracker_region_is_the_distance_transforms_region_map_after_map() -> None:
+    """Fed maps whose occupied voxels come, go, spread far out, vanish and change size, the
+    tracker's region (counts of the balls of the voxels that changed) is CanopyRegion.of's
+    (a distance transform of the whole grown box), same box and same cells, every time; and
+    its unknown cells are unknown_canopy_centers'."""
+    sequence = [
+        _patch_map(VOXEL_M, [(0.5, 0.0, 0.5)]),
+        _patch_map(VOXEL_M, [(0.5, 0.0, 0.5), (0.55, 0.12, 0.5)]),
+        _patch_map(VOXEL_M, [(0.55, 0.12, 0.5), (0.6, -0.1, 0.4)]),  # the first patch went
+        _patch_map(VOXEL_M, [(0.6, -0.1, 0.4), (1.5, 0.8, 1.2)]),  # beyond the kept counts
+        VoxelMap(VOXEL_M),
+        _patch_map(0.02, [(0.5, 0.0, 0.5)]),
+        _patch_map(0.02, [(0.5, 0.02, 0.5)]),
+    ]
+    for margin in (0.05, 0.1499999995):
+        tracker = CanopyTracker(margin)
+        for vmap in sequence:
+            expected = CanopyRegion.of(vmap, margin)
+            found = tracker.region(vmap)
+            if expected is None:
+                assert found is None
+                continue
+            assert found is not None
+            np.testing.assert_array_equal(found.key_min, expected.key_min)
+            np.testing.assert_array_equal(found.mask, expected.mask)
+            assert found.mask.any()
+            assert not found.mask.all()
+            np.testing.assert_array_equal(
+                tracker.unknown_centers(vmap), unknown_canopy_centers(vmap, margin)
+            )
+    with pytest.raises(ValueError, match="margin_m"):
+        CanopyTracker(-0.01)
+
+
 def test_swept_space_keeps_paths_in_order() -> None:
     swept = SweptSpace()
     swept.add_path(np.zeros((3, 6)))
@@ -204,3 +255,108 @@ def test_orchard_moves_avoid_the_branch_they_never_saw() -> None:
     assert unsafe.true_collisions > 0
     assert safe.true_collisions == 0
     assert safe.n_moves == 2
+
+
+def _voxel_block(robot: UR5e, q: np.ndarray, half_m: float) -> np.ndarray:
+    """Centres ``(k + 0.5) * 1 cm`` (the map's) of every cell within ``half_m`` of the camera."""
+    camera = robot.world_from_camera(q)[:3, 3]
+    lo = np.floor((camera - half_m) / VOXEL_M).astype(np.int64)
+    hi = np.floor((camera + half_m) / VOXEL_M).astype(np.int64)
+    keys = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 3)
+    return np.ascontiguousarray((keys + 0.5) * VOXEL_M)
+
+
+def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: int) -> None:
+    """Over a sequence of perceived worlds whose voxels come, go and come back, with paths
+    added between them, SweptSpace.dropped_voxels (which checks only new paths against the
+    voxels and new voxels against the earlier paths) drops exactly the voxels touched_voxels
+    finds by checking every path against every voxel, with and without the self filter; voxels
+    first seen after the path that swept them are among the dropped ones."""
+    robot = UR5e(client)
+    rng = np.random.default_rng(7)
+    q = robot.home_joints.copy()
+    block = _voxel_block(robot, q, 0.2)
+    swept = swept_space(robot)
+    cube = 0.01 + 2 * 0.01 + 2 * 0.001
+    seen = np.zeros(len(block), dtype=bool)
+    late_and_swept = 0
+    for step in range(6):
+        target = q + rng.uniform(-0.25, 0.25, 6)
+        swept.add_path(np.linspace(q, target, 6))
+        q = target
+        # a random two thirds of the block, always leaving out a slab that comes in later
+        present = rng.random(len(block)) < 0.67
+        present &= block[:, 2] < block[:, 2].min() + 0.08 * (step + 1)
+        centres = np.ascontiguousarray(block[present])
+        for q_now in (None, q):
+            cached = swept.dropped_voxels(robot, centres, cube, q_now)
+            direct = touched_voxels(robot, centres, cube, swept.paths, q_now)
+            assert cached is not None
+            np.testing.assert_array_equal(cached, direct)
+        old_paths = touched_voxels(robot, centres, cube, swept.paths[:-1])
+        late_and_swept += int(np.count_nonzero(old_paths & ~seen[present]))
+        seen |= present
+    assert late_and_swept > 0
+    assert 0 < np.count_nonzero(direct) < len(direct)
+
+
+def test_a_hash_clash_falls_back_to_checking_every_path(
+    client: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With every centre hashing alike the cache cannot tell voxels apart: it declines
+    (None), and a checker of perception still drops what checking every path drops."""
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0 + np.array([0.2, -0.1, 0.1, 0.0, 0.2, 0.0])
+    swept_space(robot).add_path(np.linspace(q0, q1, 5))
+    block = _voxel_block(robot, q1, 0.12)
+    grown = VOXEL_M + 2 * 0.001
+    monkeypatch.setattr(
+        collision_module, "_centre_hashes", lambda bits: np.zeros(len(bits), dtype=np.uint64)
+    )
+    assert swept_space(robot).dropped_voxels(robot, block, grown, q1) is None
+    checker = CollisionChecker.from_perception(
+        robot, block, VOXEL_M, [], 0.0, 0.0, self_filter_q=q1
+    )
+    drop = touched_voxels(robot, block, grown, swept_space(robot).paths, q1)
+    assert 0 < np.count_nonzero(drop) < len(block)
+    np.testing.assert_array_equal(checker.voxel_centers, block[~drop])
+
+
+def test_batch_frames_of_the_swept_boxes_are_the_cores_frames(client: int) -> None:
+    """The frames the swept filter's boxes are computed from (all rows of a path at once) are
+    the core's ArmModel.frames to within 1e-12 m, for a robot off the origin with the seed
+    camera mount, at random joints."""
+    scene = resolve_scene("seed")
+    robot = UR5e(
+        client, base_in_world=scene.robot_base, flange_from_camera=scene.camera.flange_from_camera
+    )
+    rows = np.random.default_rng(0).uniform(-np.pi, np.pi, (50, 6))
+    batch = collision_module._ArmBounds.of(robot).frames(rows)
+    model = collision_module.arm_model(robot)
+    np.testing.assert_allclose(batch, np.stack([model.frames(r) for r in rows]), atol=1e-12)
+
+
+def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:
+    """The swept filter's hash index gives the id of every hash added (over many additions
+    that grow the table, and runs of equal home slots at the table's end that wrap to its
+    start) and -1 for any other hash."""
+    rng = np.random.default_rng(5)
+    index = collision_module._HashIndex()
+    added: dict[int, int] = {}
+    batches = [rng.integers(0, 2**63, 20_000, dtype=np.int64).astype(np.uint64) * np.uint64(2)]
+    batches += [rng.integers(0, 2**63, 700, dtype=np.int64).astype(np.uint64) for _ in range(8)]
+    batches += [np.uint64(2**64 - 1) - np.arange(600, dtype=np.uint64)]  # all home in the last slot
+    for batch in batches:
+        fresh = np.array([h for h in np.unique(batch).tolist() if h not in added], dtype=np.uint64)
+        ids = np.arange(len(added), len(added) + len(fresh))
+        index.add(fresh, ids)
+        added.update(zip(fresh.tolist(), ids.tolist(), strict=True))
+        known = np.array(list(added), dtype=np.uint64)
+        np.testing.assert_array_equal(index.find(known), np.array(list(added.values())))
+        other = rng.integers(0, 2**63, 5000, dtype=np.int64).astype(np.uint64) * np.uint64(2) + 1
+        other = other[[h not in added for h in other.tolist()]]
+        assert np.all(index.find(other) == -1)

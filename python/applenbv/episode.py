@@ -417,11 +417,13 @@ class _Runner:
         """Move to ``request``: planned against the perceived world with each canopy margin of
         the motion safety (:attr:`MotionSafetyConfig.planning_margins_m`) in turn until one
         finds a way, or against the true world. Returns the last move and its margin; adds
-        the IK and motion times of every attempt to ``times``."""
+        the obstacle, IK, motion and contact times of every attempt to ``times``."""
         safety = self.episode.motion_safety
         margins = safety.planning_margins_m if self.cfg.planning_world == "perceived" else (None,)
-        times["ik_ms"] = times["motion_ms"] = 0.0
+        for stage in ("obstacles_ms", "ik_ms", "motion_ms", "contacts_ms"):
+            times[stage] = 0.0
         for margin in margins:
+            obstacles_start = time.perf_counter()
             obstacles = (
                 self.estimator.perceived_obstacles(
                     unknown_margin_m=margin, voxel_padding_m=safety.voxel_padding_m
@@ -429,11 +431,15 @@ class _Runner:
                 if self.cfg.planning_world == "perceived"
                 else None
             )
+            perceived_ms = 1000.0 * (time.perf_counter() - obstacles_start)
             move: MoveLike = self.world.move_camera_to(
                 request.position, request.world_from_camera, planning_world=obstacles
             )
+            # a world that does not report the optional stage times counts them as 0
+            times["obstacles_ms"] += perceived_ms + float(getattr(move, "obstacles_ms", 0.0))
             times["ik_ms"] += float(move.ik_ms)
             times["motion_ms"] += float(move.motion_ms)
+            times["contacts_ms"] += float(getattr(move, "contacts_ms", 0.0))
             if move.success:
                 break
         return move, margin

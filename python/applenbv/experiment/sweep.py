@@ -182,7 +182,7 @@ class _Files:
 
     def prepare(self, pending: set[tuple[str, str, float, int]]) -> None:
         """Drop the rows of the runs about to be redone (a failed or incomplete run); a file
-        written before some of :data:`~applenbv.experiment.tables.LATER_COLUMNS` is rewritten
+        written before some of :data:`~applenbv.experiment.tables.ADDED_COLUMNS` is rewritten
         with them (empty), so that the rows appended next match its header."""
         for path, columns, _ in self.tables():
             if path.is_file():

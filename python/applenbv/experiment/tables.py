@@ -23,10 +23,10 @@ from applenbv.metrics import APPLE_METRIC_FIELDS, MEAN_FIELDS
 from applenbv.records import STAGES
 
 __all__ = [
+    "ADDED_COLUMNS",
     "APPLE_COLUMNS",
     "CONTROL_COLUMNS",
     "KEY_COLUMNS",
-    "LATER_COLUMNS",
     "RUN_KEY_COLUMNS",
     "TIMING_COLUMNS",
     "TRIAL_COLUMNS",
@@ -99,10 +99,7 @@ VIEW_COLUMNS: tuple[str, ...] = (
     "planning_margin_m",
     *(f"{stage}_ms" for stage in STAGES),
 )
-#: Columns added to the tables after their first version: a file written before them still
-#: reads (:func:`read_rows` leaves them empty), so an older output directory resumes and
-#: reports.
-LATER_COLUMNS: frozenset[str] = frozenset({"planning_margin_m"})
+
 #: Columns of ``controls.csv``.
 CONTROL_COLUMNS: tuple[str, ...] = (
     "scene",
@@ -112,6 +109,20 @@ CONTROL_COLUMNS: tuple[str, ...] = (
     "control_views",
     "cached",
     "seconds",
+)
+#: Columns added to the tables after results were first committed (the ``obstacles`` and
+#: ``contacts`` stages of :data:`~applenbv.records.STAGES`, the views' ``planning_margin_m``):
+#: :func:`read_rows` still reads a file without some of them (they read empty), so an older
+#: output directory resumes and reports.
+ADDED_COLUMNS: frozenset[str] = frozenset(
+    {
+        *(
+            f"{stage}_ms{suffix}"
+            for stage in ("obstacles", "contacts")
+            for suffix in ("", "_total")
+        ),
+        "planning_margin_m",
+    }
 )
 #: Columns whose values depend on the machine's speed (left out of reproducibility checks).
 TIMING_COLUMNS: frozenset[str] = frozenset(
@@ -144,7 +155,7 @@ def format_value(value: object) -> str:
 def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
     """The complete rows of a CSV file (rows cut short by an interruption are dropped).
 
-    A file without some of :data:`LATER_COLUMNS` (written before they existed) reads with
+    A file without some of :data:`ADDED_COLUMNS` (written before they existed) reads with
     those columns empty.
 
     Raises
@@ -158,15 +169,15 @@ def read_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
         reader = csv.DictReader(handle)
         found = list(reader.fieldnames or [])
         missing = [c for c in columns if c not in found]
-        if not found or [c for c in columns if c in found] != found or set(missing) - LATER_COLUMNS:
+        if not found or [c for c in columns if c in found] != found or set(missing) - ADDED_COLUMNS:
             raise ValueError(
                 f"{path} has columns {reader.fieldnames}, expected {list(columns)}: it was "
                 "written by another version; use a new --out"
             )
         rows = [row for row in reader if None not in row.values() and None not in row]
-    for row in rows:
-        row.update(dict.fromkeys(missing, ""))
-    return rows
+    if not missing:
+        return rows
+    return [{c: row.get(c, "") for c in columns} for row in rows]
 
 
 def _csv_text(rows: Iterable[Row | dict[str, str]], columns: Sequence[str], header: bool) -> str:

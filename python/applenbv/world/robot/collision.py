@@ -46,10 +46,12 @@ from numpy.typing import ArrayLike, NDArray
 from applenbv import _core
 from applenbv.world.robot.kinematics import (
     ALLOWED_SELF_PAIRS,
+    N_JOINTS,
     NEVER_SELF_PAIRS,
     FloatArray,
     UR5e,
     check_point3,
+    dh_fixed,
 )
 
 __all__ = [
@@ -63,6 +65,7 @@ __all__ = [
     "arm_model",
     "check_spheres",
     "swept_space",
+    "touched_voxels",
     "true_contact_checker",
 ]
 
@@ -521,22 +524,13 @@ class CollisionChecker:
             return build(centres)
         # the filters look with cubes grown by a hair, so that a voxel the arm grazes between
         # two samples of a remembered path is dropped too (a retraced path is sampled elsewhere)
-        checker = build(centres, SWEPT_TOLERANCE_M)
-        drop: set[int] = set()
-        if swept_is_free:
-            for path in swept_space(robot).paths:
-                drop.update(
-                    i
-                    for kind, i in checker.core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
-                    if kind == "voxel"
-                )
-        if self_filter_q is not None:
-            drop.update(
-                i for kind, i in checker.core.touched_obstacles(self_filter_q) if kind == "voxel"
-            )
-        keep = np.ones(len(centres), dtype=bool)
-        keep[np.fromiter(drop, dtype=np.int64, count=len(drop))] = False
-        return build(np.ascontiguousarray(centres[keep]))
+        grown = cube + 2.0 * SWEPT_TOLERANCE_M
+        swept = swept_space(robot)
+        drop = swept.dropped_voxels(robot, centres, grown, self_filter_q) if swept_is_free else None
+        if drop is None:
+            paths = swept.paths if swept_is_free else ()
+            drop = touched_voxels(robot, centres, grown, paths, self_filter_q)
+        return build(np.ascontiguousarray(centres[~drop]))
 
     @property
     def spheres(self) -> list[tuple[FloatArray, float]]:
@@ -678,6 +672,442 @@ class PerceivedWorld:
         )
 
 
+def _voxel_checker(model: _core.ArmModel, centres: FloatArray, cube_m: float) -> Any:
+    """A core checker of the arm against voxel cubes only (no ground, no self-collision)."""
+    world = _core.CollisionWorld(voxel_centers=centres, voxel_size_m=cube_m)
+    return _core.ArmCollisionChecker(model, world, self_collision=False)
+
+
+def _voxels_touched(
+    core: Any, path: FloatArray | None, q: ArrayLike | None = None
+) -> NDArray[np.int64]:
+    """Rows of the voxel centres of ``core`` the arm intersects on ``path`` (at
+    :data:`SWEPT_STEP_RAD`), or at ``q`` when ``path`` is None."""
+    found = (
+        core.touched_obstacles(q)
+        if path is None
+        else core.touched_obstacles_on_path(path, SWEPT_STEP_RAD)
+    )
+    return np.array([i for kind, i in found if kind == "voxel"], dtype=np.int64)
+
+
+def touched_voxels(
+    robot: UR5e,
+    centres: FloatArray,
+    cube_m: float,
+    paths: Sequence[FloatArray],
+    q: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """``(N,)`` whether the arm intersects each voxel cube (centres ``(N, 3)``, edge
+    ``cube_m``) anywhere on ``paths`` (at :data:`SWEPT_STEP_RAD`) or at joints ``q``: the swept
+    and self filters of :meth:`CollisionChecker.from_perception`, computed directly (every path
+    against every voxel; :meth:`SweptSpace.dropped_voxels` gives the same answer from what it
+    checked before)."""
+    out = np.zeros(len(centres), dtype=np.bool_)
+    if not len(centres):
+        return out
+    core = _voxel_checker(arm_model(robot), np.ascontiguousarray(centres), cube_m)
+    for path in paths:
+        out[_voxels_touched(core, path)] = True
+    if q is not None:
+        out[_voxels_touched(core, None, q)] = True
+    return out
+
+
+def _mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """SplitMix64's finaliser (in place): every input bit reaches every output bit."""
+    z ^= z >> np.uint64(30)
+    z *= np.uint64(0xBF58476D1CE4E5B9)
+    z ^= z >> np.uint64(27)
+    z *= np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    return z
+
+
+def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """A 64-bit hash of each row of ``bits`` ``(N, 3)`` (the bits of voxel centres); equal rows
+    hash equal, and a match is confirmed on the bits themselves."""
+    h = _mix64(bits[:, 0] + np.uint64(0x9E3779B97F4A7C15))
+    h = _mix64(h ^ bits[:, 1])
+    return _mix64(h ^ bits[:, 2])
+
+
+class _HashIndex:
+    """Ids of distinct 64-bit hashes in an open-addressing table with linear probing, with
+    every operation vectorised: a hash's home slot is its top bits, and a lookup walks from it
+    to the first empty slot. The table is kept at most a quarter full."""
+
+    def __init__(self) -> None:
+        self._bits = 0
+        self._keys: NDArray[np.uint64] = np.zeros(1, dtype=np.uint64)
+        self._ids: NDArray[np.int64] = np.full(1, -1, dtype=np.int64)
+        self._n = 0
+
+    def _home(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
+        if self._bits == 0:
+            return np.zeros(len(hashes), dtype=np.int64)
+        return (hashes >> np.uint64(64 - self._bits)).astype(np.int64)
+
+    def find(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
+        """The id of each hash, -1 for one not in the index."""
+        found = np.full(len(hashes), -1, dtype=np.int64)
+        if self._n == 0:
+            return found
+        mask = len(self._keys) - 1
+        slot = self._home(hashes)
+        todo = np.arange(len(hashes))
+        while len(todo):
+            at = slot[todo]
+            ids = self._ids[at]
+            match = (ids >= 0) & (self._keys[at] == hashes[todo])
+            found[todo[match]] = ids[match]
+            todo = todo[(ids >= 0) & ~match]
+            slot[todo] = (slot[todo] + 1) & mask
+        return found
+
+    def add(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
+        """Add distinct hashes none of which is in the index, with their ids."""
+        if 4 * (self._n + len(hashes)) > len(self._keys):
+            used = self._ids >= 0
+            every = np.concatenate([self._keys[used], hashes])
+            every_ids = np.concatenate([self._ids[used], ids])
+            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length() + 1))
+            return
+        self._probe_in(hashes, ids)
+
+    def _probe_in(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
+        """Put each hash at the first free slot from its home, wrapping at the end."""
+        mask = len(self._keys) - 1
+        slot = self._home(hashes)
+        todo = np.arange(len(hashes))
+        while len(todo):
+            at = slot[todo]
+            free = self._ids[at] < 0
+            # of several hashes bound for one free slot, the first takes it
+            taken, first = np.unique(at[free], return_index=True)
+            winners = todo[free][first]
+            self._keys[taken], self._ids[taken] = hashes[winners], ids[winners]
+            placed = np.zeros(len(hashes), dtype=np.bool_)
+            placed[winners] = True
+            todo = todo[~placed[todo]]
+            slot[todo] = (slot[todo] + 1) & mask
+        self._n += len(hashes)
+
+    def _rebuild(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64], bits: int) -> None:
+        """A table of ``2**bits`` slots holding ``hashes``, placed in home-slot order (each at
+        the first free slot from its home: ``max(home, previous + 1)``); the few that would
+        run past the end are then probed in from the start."""
+        self._bits = bits
+        home = self._home(hashes)
+        order = np.argsort(home, kind="stable")
+        rank = np.arange(len(hashes))
+        slot = np.maximum.accumulate(home[order] - rank) + rank
+        size = 1 << bits
+        fits = slot < size
+        self._keys = np.zeros(size, dtype=np.uint64)
+        self._ids = np.full(size, -1, dtype=np.int64)
+        placed = order[fits]
+        self._keys[slot[fits]], self._ids[slot[fits]] = hashes[placed], ids[placed]
+        self._n = len(placed)
+        self._probe_in(hashes[order[~fits]], ids[order[~fits]])
+
+
+@dataclass(frozen=True, eq=False)
+class _ArmBounds:
+    """What bounds the arm's primitives: for each, its frame and a capsule that contains it
+    (segment ends in the frame, radius) as the core bounds them (the axis and radius of a
+    capsule or cylinder, the centre and half diagonal of a box); and the fixed transforms of
+    the kinematics."""
+
+    frame: NDArray[np.int64]
+    start: FloatArray
+    end: FloatArray
+    radius: FloatArray
+    world_from_base: FloatArray
+    tool0_from_camera: FloatArray
+
+    @classmethod
+    def of(cls, robot: UR5e) -> _ArmBounds:
+        """The bounds of ``robot``."""
+        names = list(robot.link_names)
+        frames, starts, ends, radii = [], [], [], []
+        for shape in robot.shapes:
+            p0 = np.asarray(shape.p0, dtype=np.float64)
+            p1 = np.asarray(shape.p1, dtype=np.float64)
+            if shape.kind == "box":
+                mid = (p0 + p1) / 2.0
+                half = (*shape.half_xy_m, float(np.linalg.norm(p1 - p0)) / 2.0)
+                p0, p1, radius = mid, mid, float(np.linalg.norm(half))
+            else:
+                radius = float(shape.radius)
+            frames.append(names.index(shape.link))
+            starts.append(p0)
+            ends.append(p1)
+            radii.append(radius)
+        return cls(
+            np.array(frames, dtype=np.int64),
+            np.array(starts, dtype=np.float64),
+            np.array(ends, dtype=np.float64),
+            np.array(radii, dtype=np.float64),
+            np.asarray(robot.world_from_base, dtype=np.float64).copy(),
+            np.asarray(robot.tool0_from_camera, dtype=np.float64).copy(),
+        )
+
+    def frames(self, rows: FloatArray) -> FloatArray:
+        """``(R, 9, 4, 4)`` world poses of the frames of :attr:`UR5e.link_names` at each row of
+        joints (base, the six links, tool0, camera), as :meth:`applenbv._core.ArmModel.frames`
+        computes them, for all rows at once."""
+        n = len(rows)
+        out = np.empty((n, N_JOINTS + 3, 4, 4), dtype=np.float64)
+        t = np.broadcast_to(self.world_from_base, (n, 4, 4))
+        out[:, 0] = t
+        rz = np.zeros((n, 4, 4), dtype=np.float64)
+        rz[:, 2, 2] = rz[:, 3, 3] = 1.0
+        for i in range(N_JOINTS):
+            c, s = np.cos(rows[:, i]), np.sin(rows[:, i])
+            rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1] = c, -s, s, c
+            t = t @ rz
+            out[:, i + 1] = t
+            t = t @ _DH_FIXED[i]
+        out[:, N_JOINTS + 1] = t
+        out[:, N_JOINTS + 2] = t @ self.tool0_from_camera
+        return out
+
+
+_DH_FIXED: tuple[FloatArray, ...] = tuple(dh_fixed(i) for i in range(N_JOINTS))
+
+#: Margin (m) added to the boxes of :func:`_path_part_boxes` (far above any rounding).
+_BOX_MARGIN_M = 0.01
+#: Largest difference (m) between :meth:`_ArmBounds.frames` and the core's frames at which
+#: the batch is used (checked on three rows of every path; else the core's frames are used).
+_FRAMES_TOLERANCE_M = 1e-9
+
+
+def _path_part_boxes(model: _core.ArmModel, bounds: _ArmBounds, path: FloatArray) -> FloatArray:
+    """``(P, 2, 3)`` for each arm primitive the (min, max) corners of a box that holds it on
+    every row of ``interpolate_path(path, SWEPT_STEP_RAD)`` (the rows the swept filter checks),
+    grown by :data:`_BOX_MARGIN_M`."""
+    rows = _core.interpolate_path(path, SWEPT_STEP_RAD)
+    frames = bounds.frames(rows)
+    probe = sorted({0, len(rows) // 2, len(rows) - 1})
+    if any(
+        np.abs(frames[k] - np.asarray(model.frames(rows[k]))).max() > _FRAMES_TOLERANCE_M
+        for k in probe
+    ):
+        frames = np.stack([np.asarray(model.frames(row)) for row in rows])
+    poses = frames[:, bounds.frame]  # (R, P, 4, 4)
+    rotation, origin = poses[..., :3, :3], poses[..., :3, 3]
+    a = (rotation @ bounds.start[:, :, None])[..., 0] + origin
+    b = (rotation @ bounds.end[:, :, None])[..., 0] + origin
+    grow = (bounds.radius + _BOX_MARGIN_M)[:, None]
+    low = np.minimum(a.min(axis=0), b.min(axis=0)) - grow
+    high = np.maximum(a.max(axis=0), b.max(axis=0)) + grow
+    return np.stack([low, high], axis=1)
+
+
+class _SweptVoxels:
+    """The swept filter of one robot for voxel cubes of one edge, remembered voxel by voxel.
+
+    Whether the arm on a path intersects a voxel cube depends on the path, the cube's centre and
+    its edge only: the core tests every voxel whose cube overlaps an arm primitive's box on its
+    own, whatever else the world holds. So the answer of each (path, voxel) pair is kept: every
+    voxel centre given is registered (identified by the exact bits of its centre, found through
+    a hash of them, :class:`_HashIndex`) with whether a checked path touches it, and a call
+    checks only what it has not checked before: a new path against every registered voxel not
+    yet swept (one kept checker of them, rebuilt once :attr:`REBUILD_AFTER` voxels came after
+    it; those that came after it only where the path's primitives' boxes reach them), and a new
+    voxel against the paths whose boxes reach it (:func:`_path_part_boxes`: boxes that hold
+    each primitive on every checked row). A voxel a path's boxes do not reach cannot be touched
+    on it, so the answers are those of :func:`touched_voxels` over every path, bit for bit.
+
+    Parameters
+    ----------
+    model : applenbv._core.ArmModel
+        The robot's model (:func:`arm_model`); the cache is only valid for it.
+    bounds : _ArmBounds
+        Its primitives' bounding capsules and kinematics (:meth:`_ArmBounds.of`).
+    cube_m : float
+        Edge of the voxel cubes (m).
+    """
+
+    #: Voxels registered after the checker of every unswept voxel was built beyond which it is
+    #: rebuilt (until then a new path checks them one by one against its primitives' boxes).
+    REBUILD_AFTER = 4096
+
+    def __init__(
+        self,
+        model: _core.ArmModel,
+        bounds: _ArmBounds,
+        cube_m: float,
+    ) -> None:
+        self.model = model
+        self.bounds = bounds
+        self.cube_m = cube_m
+        # the registered voxels by id, in buffers with room for more (``_n`` rows used)
+        self._n = 0
+        self._bits_buffer: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
+        self._centres_buffer: FloatArray = np.zeros((0, 3), dtype=np.float64)
+        self._swept_buffer: NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
+        self._index = _HashIndex()
+        self._paths: list[FloatArray] = []
+        self._boxes: list[FloatArray | None] = []
+        self._main: tuple[Any, NDArray[np.int64]] | None = None
+        self._pending: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+
+    @property
+    def _bits(self) -> NDArray[np.uint64]:
+        return self._bits_buffer[: self._n]
+
+    @property
+    def _centres(self) -> FloatArray:
+        return self._centres_buffer[: self._n]
+
+    @property
+    def _swept(self) -> NDArray[np.bool_]:
+        return self._swept_buffer[: self._n]
+
+    def _append(self, bits: NDArray[np.uint64], centres: FloatArray) -> NDArray[np.int64]:
+        """Ids of new rows appended to the registry (not swept)."""
+        start, end = self._n, self._n + len(bits)
+        if end > len(self._bits_buffer):
+            room = max(end, 2 * len(self._bits_buffer))
+            grown_bits = np.zeros((room, 3), dtype=np.uint64)
+            grown_centres = np.zeros((room, 3), dtype=np.float64)
+            grown_swept = np.zeros(room, dtype=np.bool_)
+            grown_bits[:start], grown_centres[:start] = self._bits, self._centres
+            grown_swept[:start] = self._swept
+            self._bits_buffer, self._centres_buffer = grown_bits, grown_centres
+            self._swept_buffer = grown_swept
+        self._bits_buffer[start:end], self._centres_buffer[start:end] = bits, centres
+        self._swept_buffer[start:end] = False
+        self._n = end
+        return np.arange(start, end, dtype=np.int64)
+
+    def _lookup(
+        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64]
+    ) -> NDArray[np.int64] | None:
+        """Registered id of each row (-1 if new); None if a hash matched other bits."""
+        ids = self._index.find(hashes)
+        if self._n:
+            found = self._bits[np.maximum(ids, 0)]
+            new = ids < 0
+            found[new] = bits[new]  # nothing to confirm for a new row
+            if not np.array_equal(found, bits):
+                return None
+        return ids
+
+    def _path_boxes(self, k: int) -> FloatArray:
+        boxes = self._boxes[k]
+        if boxes is None:
+            boxes = self._boxes[k] = _path_part_boxes(self.model, self.bounds, self._paths[k])
+        return boxes
+
+    def _near(self, ids: NDArray[np.int64], boxes: FloatArray) -> NDArray[np.int64]:
+        """The voxels of ``ids`` whose cube overlaps one of ``boxes`` ``(P, 2, 3)``: the only
+        ones the arm can intersect where the boxes hold it."""
+        half = self.cube_m / 2.0
+        points = self._centres[ids]
+        # first the box around them all, then each one
+        inside = np.all(
+            (points - half <= boxes[:, 1].max(axis=0)) & (points + half >= boxes[:, 0].min(axis=0)),
+            axis=1,
+        )
+        ids, points = ids[inside], points[inside][:, None, :]
+        near: NDArray[np.bool_] = (points - half <= boxes[None, :, 1, :]) & (
+            points + half >= boxes[None, :, 0, :]
+        )
+        hit: NDArray[np.bool_] = np.any(np.all(near, axis=2), axis=1)
+        return ids[hit]
+
+    def _sweep_few(
+        self, ids: NDArray[np.int64], path: FloatArray | None, q: ArrayLike | None = None
+    ) -> NDArray[np.int64]:
+        """The voxels of ``ids`` the arm intersects on ``path`` (or at ``q``), in a checker of
+        them alone."""
+        if not len(ids):
+            return ids
+        core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
+        return ids[_voxels_touched(core, path, q)]
+
+    def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
+        """The checker of every unswept voxel registered when it was built (with their ids),
+        rebuilt when many voxels were registered after it (:attr:`_pending`)."""
+        if self._main is None or len(self._pending) > self.REBUILD_AFTER:
+            ids = np.flatnonzero(~self._swept).astype(np.int64)
+            core = _voxel_checker(self.model, self._centres[ids], self.cube_m) if len(ids) else None
+            self._main = (core, ids)
+            self._pending = np.zeros(0, dtype=np.int64)
+        return self._main
+
+    def _sweep_registered(
+        self, path: FloatArray | None, q: ArrayLike | None = None
+    ) -> NDArray[np.int64]:
+        """Every registered unswept voxel the arm intersects on ``path`` (or at ``q``): the
+        main checker's, and those registered after it that lie near the arm."""
+        core, rows = self._main_checker()
+        touched = rows[_voxels_touched(core, path, q)] if core is not None else rows[:0]
+        self._pending = self._pending[~self._swept[self._pending]]
+        boxes = (
+            self._path_boxes(len(self._paths) - 1)
+            if path is not None
+            else _path_part_boxes(self.model, self.bounds, np.asarray(q, dtype=np.float64)[None])
+        )
+        late = self._sweep_few(self._near(self._pending, boxes), path, q)
+        return np.concatenate([touched, late])
+
+    def _register(
+        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64], centres: FloatArray
+    ) -> NDArray[np.int64] | None:
+        """Register new rows, checked against every path so far (those whose primitives' boxes
+        reach them); their ids (a repeated row gets one id), None on a hash clash."""
+        unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
+        if not np.array_equal(bits[first][inverse.reshape(-1)], bits):
+            return None
+        fresh = self._append(bits[first], centres[first])
+        self._index.add(unique, fresh)
+        for k, path in enumerate(self._paths):
+            # a cube the arm intersects on the path overlaps one of its primitives' boxes
+            self._swept[self._sweep_few(self._near(fresh, self._path_boxes(k)), path)] = True
+        self._pending = np.concatenate([self._pending, fresh])
+        return fresh[inverse.reshape(-1)]
+
+    def dropped(
+        self, centres: FloatArray, paths: Sequence[FloatArray], q: ArrayLike | None
+    ) -> NDArray[np.bool_] | None:
+        """As :func:`touched_voxels` over ``paths`` and ``q``; None if the cache cannot answer
+        (``paths`` is not the paths checked so far followed by new ones, or two centres' hashes
+        clash), then the caller computes it directly.
+
+        Every (path, voxel) pair is checked once: a new path against every voxel registered
+        before it, a new voxel against every path so far."""
+        n_old = len(self._paths)
+        if len(paths) < n_old or any(
+            a is not b for a, b in zip(self._paths, paths[:n_old], strict=True)
+        ):
+            return None
+        bits = centres.view(np.uint64).reshape(-1, 3)
+        hashes = _centre_hashes(bits)
+        ids = self._lookup(bits, hashes)
+        if ids is None:
+            return None
+        for path in paths[n_old:]:
+            self._paths.append(path)
+            self._boxes.append(None)
+            self._swept[self._sweep_registered(path)] = True
+        new = ids < 0
+        if new.any():
+            fresh = self._register(bits[new], hashes[new], centres[new])
+            if fresh is None:
+                return None
+            ids[new] = fresh
+        drop = self._swept[ids]
+        if q is not None:
+            here = np.zeros(len(self._swept), dtype=np.bool_)
+            here[self._sweep_registered(None, q)] = True
+            drop |= here[ids]
+        return drop
+
+
 class SweptSpace:
     """The paths (joint waypoints) the arm has executed, as space known to be empty.
 
@@ -690,6 +1120,7 @@ class SweptSpace:
 
     def __init__(self) -> None:
         self._paths: list[FloatArray] = []
+        self._voxels: dict[float, _SweptVoxels] = {}
 
     def add_path(self, path: ArrayLike) -> None:
         """Remember ``path`` ``(K, 6)`` (rad); rows are checked at the step it is given with."""
@@ -705,6 +1136,27 @@ class SweptSpace:
     def __len__(self) -> int:
         """Paths remembered."""
         return len(self._paths)
+
+    def dropped_voxels(
+        self, robot: UR5e, centres: FloatArray, cube_m: float, q: ArrayLike | None = None
+    ) -> NDArray[np.bool_] | None:
+        """``(N,)`` whether ``robot``'s arm intersects each voxel cube (centres ``(N, 3)``, edge
+        ``cube_m``) on a remembered path or at joints ``q``: :func:`touched_voxels` over
+        :attr:`paths`, from what earlier calls with this edge checked (only new paths and new
+        voxels are checked now); None when that cannot be used (a hash clash between two
+        centres), then :func:`touched_voxels` gives the answer."""
+        model = arm_model(robot)
+        cache = self._voxels.get(cube_m)
+        if cache is None or cache.model is not model:
+            cache = self._voxels[cube_m] = _SweptVoxels(model, _ArmBounds.of(robot), cube_m)
+        points = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
+        try:
+            drop = cache.dropped(points, self._paths, q)
+        except ValueError:
+            drop = None  # bad centres: touched_voxels raises with the caller's row numbers
+        if drop is None:
+            del self._voxels[cube_m]
+        return drop
 
 
 _SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()
