@@ -555,10 +555,11 @@ class World:
                 obstacles_ms=obstacles_ms,
             )
         # Kinematic execution along the planned (collision-checked) path; scans are taken at
-        # rest, so no dynamics. In the GUI the motion is played back at ~240 waypoints/s.
-        for q in motion.path:
-            self.robot.set_joints(q)
-            if self._gui:
+        # rest, so no dynamics and nothing sees the joints on the way: only the GUI plays the
+        # motion back (at ~240 waypoints/s), DIRECT goes straight to the goal.
+        if self._gui:
+            for q in motion.path:
+                self.robot.set_joints(q)
                 time.sleep(1.0 / 240.0)
         self.robot.set_joints(ik.q)
         length = motion.path_length_rad
