@@ -141,9 +141,11 @@ def test_stop_entry_reads_one_sweep_per_subdirectory(tmp_path: Path) -> None:
     entry = TableEntry("s", ("applenbv experiment",), "stop", "stop", 8, "d")
     with pytest.raises(FileNotFoundError, match=r"stop/\*/trials.csv is missing"):
         render_entry(entry, tmp_path)
+    fill = {"stop": "planner", "planner_options": [["nbv", "min_bin_fill", "0.5"]]}
     for name, settings, moves in (
         ("fixed", {"stop": "planner"}, 8),
         ("confident", {"stop": "confident", "confident_width_m": 0.0085}, 5),
+        ("fill", fill, 4),
     ):
         out = tmp_path / "stop" / name
         out.mkdir(parents=True)
@@ -152,10 +154,15 @@ def test_stop_entry_reads_one_sweep_per_subdirectory(tmp_path: Path) -> None:
         )
         (out / "experiment.json").write_text(json.dumps({"settings": settings}), "utf-8")
     rows = entry_trials(entry, tmp_path)
-    assert sorted(r[STOP_RULE_COLUMN] for r in rows) == ["confident < 8.5 mm", "planner"]
+    assert sorted(r[STOP_RULE_COLUMN] for r in rows) == [
+        "confident < 8.5 mm",
+        "planner",
+        "planner, min_bin_fill=0.5",
+    ]
     block = render_entry(entry, tmp_path)
     assert "| `nbv` | confident < 8.5 mm | 1 | 5.00 | 38 % |" in block
-    assert "2 trials, from `docs/results/stop/*/trials.csv`" in block
+    assert "| `nbv` | planner, min_bin_fill=0.5 | 1 | 4.00 | 50 % |" in block
+    assert "3 trials, from `docs/results/stop/*/trials.csv`" in block
 
 
 def test_replace_tables_rewrites_only_the_marked_blocks() -> None:

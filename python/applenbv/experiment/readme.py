@@ -253,13 +253,19 @@ STOP_RULE_COLUMN = "stop_rule"
 
 
 def stop_label(settings: Mapping[str, object]) -> str:
-    """``"planner"`` or ``"confident < W mm"`` from a sweep's ``experiment.json`` settings."""
+    """``"planner"`` or ``"confident < W mm"`` from a sweep's ``experiment.json`` settings,
+    followed by its planner options (``--planner-option``) as ``, KEY=VALUE`` (e.g. the bins'
+    fill rule ``planner, min_bin_fill=0.5``, which is a stop rule of the planner's own)."""
     rule = str(settings.get("stop", "planner"))
-    if rule != "confident":
-        return rule
-    width = settings.get("confident_width_m")
-    width_mm = 1000.0 * float(width) if isinstance(width, int | float) else math.nan
-    return f"confident < {width_mm:g} mm"
+    label = rule
+    if rule == "confident":
+        width = settings.get("confident_width_m")
+        width_mm = 1000.0 * float(width) if isinstance(width, int | float) else math.nan
+        label = f"confident < {width_mm:g} mm"
+    options = settings.get("planner_options")
+    if isinstance(options, list) and options:
+        label += "".join(f", {option[1]}={option[2]}" for option in options)
+    return label
 
 
 def stop_table(trials: Rows, views: int) -> str:
