@@ -170,7 +170,8 @@ def test_canopy_tracker_region_is_the_distance_transforms_region_map_after_map()
         _patch_map(0.02, [(0.5, 0.0, 0.5)]),
         _patch_map(0.02, [(0.5, 0.02, 0.5)]),
     ]
-    for margin in (0.05, 0.1499999995):
+    # 0.21 m at 1 cm: a ball of more cells than 16-bit counts hold, so 32-bit counts
+    for margin in (0.05, 0.1499999995, 0.21):
         tracker = CanopyTracker(margin)
         for vmap in sequence:
             expected = CanopyRegion.of(vmap, margin)
@@ -269,12 +270,18 @@ def _voxel_block(robot: UR5e, q: np.ndarray, half_m: float) -> np.ndarray:
     return np.ascontiguousarray((keys + 0.5) * VOXEL_M)
 
 
-def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: int) -> None:
+@pytest.mark.parametrize("row_by_row_after", [None, 0])
+def test_remembered_swept_filter_drops_what_checking_every_path_drops(
+    client: int, monkeypatch: pytest.MonkeyPatch, row_by_row_after: int | None
+) -> None:
     """Over a sequence of perceived worlds whose voxels come, go and come back, with paths
     added between them, SweptSpace.dropped_voxels (which checks only new paths against the
     voxels and new voxels against the earlier paths) drops exactly the voxels touched_voxels
     finds by checking every path against every voxel, with and without the self filter; voxels
-    first seen after the path that swept them are among the dropped ones."""
+    first seen after the path that swept them are among the dropped ones. Also with every
+    check of a few voxels on a path made row by row (``row_by_row_after=0``)."""
+    if row_by_row_after is not None:
+        monkeypatch.setattr(collision_module._SweptVoxels, "ROW_BY_ROW_AFTER", row_by_row_after)
     robot = UR5e(client)
     rng = np.random.default_rng(7)
     q = robot.home_joints.copy()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -202,9 +203,9 @@ class CanopyTracker:
     def __init__(self, margin_m: float) -> None:
         self.margin_m = _check_margin(margin_m)
         self._size: float | None = None
-        self._ball: NDArray[np.int32] = np.zeros((1, 1, 1), dtype=np.int32)
+        self._ball: NDArray[np.signedinteger[Any]] = np.zeros((1, 1, 1), dtype=np.int32)
         self._reach = 0
-        self._counts: NDArray[np.int32] = np.zeros((0, 0, 0), dtype=np.int32)
+        self._counts: NDArray[np.signedinteger[Any]] = np.zeros((0, 0, 0), dtype=np.int32)
         self._origin: IntArray = np.zeros(3, dtype=np.int64)
         self._keys: IntArray = np.zeros((0, 3), dtype=np.int64)
 
@@ -224,8 +225,11 @@ class CanopyTracker:
         offsets = np.arange(-reach, reach + 1)
         d2 = offsets[:, None, None] ** 2 + offsets[None, :, None] ** 2 + offsets[None, None, :] ** 2
         self._size, self._reach = size, reach
-        self._ball = (d2 <= limit).astype(np.int32)
-        self._counts = np.zeros((0, 0, 0), dtype=np.int32)
+        inside = d2 <= limit
+        # a count is at most the ball's number of cells: 16 bits when that fits (faster stamps)
+        fits = int(np.count_nonzero(inside)) <= np.iinfo(np.int16).max
+        self._ball = inside.astype(np.int16 if fits else np.int32)
+        self._counts = np.zeros((0, 0, 0), dtype=self._ball.dtype)
         self._origin = np.zeros(3, dtype=np.int64)
         self._keys = np.zeros((0, 3), dtype=np.int64)
 
@@ -239,7 +243,7 @@ class CanopyTracker:
             low, high = np.minimum(low, self._origin), np.maximum(high, end - 1)
         origin = low - self.SLACK_CELLS
         shape = tuple(int(d) for d in high + self.SLACK_CELLS - origin + 1)
-        counts = np.zeros(shape, dtype=np.int32)
+        counts = np.zeros(shape, dtype=self._ball.dtype)
         if self._counts.size:
             at = self._origin - origin
             counts[
