@@ -367,3 +367,25 @@ def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:
         other = rng.integers(0, 2**63, 5000, dtype=np.int64).astype(np.uint64) * np.uint64(2) + 1
         other = other[[h not in added for h in other.tolist()]]
         assert np.all(index.find(other) == -1)
+
+
+def test_bad_voxel_centres_raise_as_before_and_the_filter_recovers(client: int) -> None:
+    """A non-finite voxel centre makes the checker of perception raise the core's error naming
+    the caller's row, swept filter or not; the next call with good centres drops what checking
+    every path drops."""
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0 + np.array([0.2, -0.1, 0.1, 0.0, 0.2, 0.0])
+    swept_space(robot).add_path(np.linspace(q0, q1, 5))
+    block = _voxel_block(robot, q1, 0.1)
+    bad = block.copy()
+    bad[7, 1] = np.nan
+    for swept_is_free in (True, False):
+        with pytest.raises(ValueError, match="voxel_centers row 7 must have finite"):
+            CollisionChecker.from_perception(
+                robot, bad, VOXEL_M, [], 0.0, 0.0, self_filter_q=q1, swept_is_free=swept_is_free
+            )
+    checker = CollisionChecker.from_perception(robot, block, VOXEL_M, [], 0.0, 0.0)
+    drop = touched_voxels(robot, block, VOXEL_M + 2 * 0.001, swept_space(robot).paths)
+    assert np.count_nonzero(drop) > 0
+    np.testing.assert_array_equal(checker.voxel_centers, block[~drop])

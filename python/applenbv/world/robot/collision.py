@@ -528,8 +528,10 @@ class CollisionChecker:
         swept = swept_space(robot)
         drop = swept.dropped_voxels(robot, centres, grown, self_filter_q) if swept_is_free else None
         if drop is None:
+            # directly, in a checker of everything (which raises for bad input as it always did)
             paths = swept.paths if swept_is_free else ()
-            drop = touched_voxels(robot, centres, grown, paths, self_filter_q)
+            checker = build(centres, SWEPT_TOLERANCE_M)
+            drop = _touched_in(checker.core, len(centres), paths, self_filter_q)
         return build(np.ascontiguousarray(centres[~drop]))
 
     @property
@@ -703,10 +705,18 @@ def touched_voxels(
     and self filters of :meth:`CollisionChecker.from_perception`, computed directly (every path
     against every voxel; :meth:`SweptSpace.dropped_voxels` gives the same answer from what it
     checked before)."""
-    out = np.zeros(len(centres), dtype=np.bool_)
     if not len(centres):
-        return out
+        return np.zeros(0, dtype=np.bool_)
     core = _voxel_checker(arm_model(robot), np.ascontiguousarray(centres), cube_m)
+    return _touched_in(core, len(centres), paths, q)
+
+
+def _touched_in(
+    core: Any, n_voxels: int, paths: Sequence[FloatArray], q: ArrayLike | None
+) -> NDArray[np.bool_]:
+    """``(n_voxels,)`` whether the arm intersects each voxel of ``core`` anywhere on ``paths``
+    or at ``q`` (every path against every voxel)."""
+    out = np.zeros(n_voxels, dtype=np.bool_)
     for path in paths:
         out[_voxels_touched(core, path)] = True
     if q is not None:
