@@ -924,8 +924,8 @@ class _SweptVoxels:
     voxel centre given is registered (identified by the exact bits of its centre, found through
     a hash of them, :class:`_HashIndex`) with whether a checked path touches it, and a call
     checks only what it has not checked before: a new path against every registered voxel not
-    yet swept (one kept checker of them, rebuilt once :attr:`REBUILD_AFTER` voxels came after
-    it; those that came after it only where the path's primitives' boxes reach them), and a new
+    yet swept (one kept checker of them, rebuilt once many voxels came after it,
+    :attr:`REBUILD_AFTER`; those only where the path's primitives' boxes reach them), and a new
     voxel against the paths whose boxes reach it (:func:`_path_part_boxes`: boxes that hold
     each primitive on every checked row). A voxel a path's boxes do not reach cannot be touched
     on it, so the answers are those of :func:`touched_voxels` over every path, bit for bit.
@@ -941,8 +941,10 @@ class _SweptVoxels:
     """
 
     #: Voxels registered after the checker of every unswept voxel was built beyond which it is
-    #: rebuilt (until then a new path checks them one by one against its primitives' boxes).
+    #: rebuilt (this many, or a quarter of its voxels if more; until then a new path checks
+    #: them against its primitives' boxes, and those in reach in a checker of their own).
     REBUILD_AFTER = 4096
+    REBUILD_FRACTION = 4
 
     def __init__(
         self,
@@ -1064,7 +1066,9 @@ class _SweptVoxels:
     def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
         """The checker of every unswept voxel registered when it was built (with their ids),
         rebuilt when many voxels were registered after it (:attr:`_pending`)."""
-        if self._main is None or len(self._pending) > self.REBUILD_AFTER:
+        if self._main is None or len(self._pending) > max(
+            self.REBUILD_AFTER, len(self._main[1]) // self.REBUILD_FRACTION
+        ):
             ids = np.flatnonzero(~self._swept).astype(np.int64)
             core = _voxel_checker(self.model, self._centres[ids], self.cube_m) if len(ids) else None
             self._main = (core, ids)
