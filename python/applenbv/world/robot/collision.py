@@ -745,7 +745,7 @@ def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
 class _HashIndex:
     """Ids of distinct 64-bit hashes in an open-addressing table with linear probing, with
     every operation vectorised: a hash's home slot is its top bits, and a lookup walks from it
-    to the first empty slot. The table is kept at most a quarter full."""
+    to the first empty slot. The table is kept at most half full (a quarter after it grows)."""
 
     def __init__(self) -> None:
         self._bits = 0
@@ -777,11 +777,11 @@ class _HashIndex:
 
     def add(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
         """Add distinct hashes none of which is in the index, with their ids."""
-        if 4 * (self._n + len(hashes)) > len(self._keys):
+        if 2 * (self._n + len(hashes)) > len(self._keys):
             used = self._ids >= 0
             every = np.concatenate([self._keys[used], hashes])
             every_ids = np.concatenate([self._ids[used], ids])
-            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length() + 1))
+            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length()))
             return
         self._probe_in(hashes, ids)
 
@@ -1096,9 +1096,14 @@ class _SweptVoxels:
     ) -> NDArray[np.int64] | None:
         """Register new rows, checked against every path so far (those whose primitives' boxes
         reach them); their ids (a repeated row gets one id), None on a hash clash."""
-        unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
-        if not np.array_equal(bits[first][inverse.reshape(-1)], bits):
-            return None
+        ordered = np.sort(hashes)
+        if not np.any(ordered[1:] == ordered[:-1]):  # distinct hashes: distinct centres
+            unique, first, inverse = hashes, np.arange(len(hashes)), np.arange(len(hashes))
+        else:
+            unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
+            if not np.array_equal(bits[first][inverse], bits):
+                return None
         fresh = self._append(bits[first], centres[first])
         self._index.add(unique, fresh)
         for k, path in enumerate(self._paths):
