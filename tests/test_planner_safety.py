@@ -170,7 +170,8 @@ def test_canopy_tracker_region_is_the_distance_transforms_region_map_after_map()
         _patch_map(0.02, [(0.5, 0.0, 0.5)]),
         _patch_map(0.02, [(0.5, 0.02, 0.5)]),
     ]
-    for margin in (0.05, 0.1499999995):
+    # 0.21 m at 1 cm: a ball of more cells than 16-bit counts hold, so 32-bit counts
+    for margin in (0.05, 0.1499999995, 0.21):
         tracker = CanopyTracker(margin)
         for vmap in sequence:
             expected = CanopyRegion.of(vmap, margin)
@@ -269,12 +270,18 @@ def _voxel_block(robot: UR5e, q: np.ndarray, half_m: float) -> np.ndarray:
     return np.ascontiguousarray((keys + 0.5) * VOXEL_M)
 
 
-def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: int) -> None:
+@pytest.mark.parametrize("row_by_row_after", [None, 0])
+def test_remembered_swept_filter_drops_what_checking_every_path_drops(
+    client: int, monkeypatch: pytest.MonkeyPatch, row_by_row_after: int | None
+) -> None:
     """Over a sequence of perceived worlds whose voxels come, go and come back, with paths
     added between them, SweptSpace.dropped_voxels (which checks only new paths against the
     voxels and new voxels against the earlier paths) drops exactly the voxels touched_voxels
     finds by checking every path against every voxel, with and without the self filter; voxels
-    first seen after the path that swept them are among the dropped ones."""
+    first seen after the path that swept them are among the dropped ones. Also with every
+    check of a few voxels on a path made row by row (``row_by_row_after=0``)."""
+    if row_by_row_after is not None:
+        monkeypatch.setattr(collision_module._SweptVoxels, "ROW_BY_ROW_AFTER", row_by_row_after)
     robot = UR5e(client)
     rng = np.random.default_rng(7)
     q = robot.home_joints.copy()
@@ -360,3 +367,25 @@ def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:
         other = rng.integers(0, 2**63, 5000, dtype=np.int64).astype(np.uint64) * np.uint64(2) + 1
         other = other[[h not in added for h in other.tolist()]]
         assert np.all(index.find(other) == -1)
+
+
+def test_bad_voxel_centres_raise_as_before_and_the_filter_recovers(client: int) -> None:
+    """A non-finite voxel centre makes the checker of perception raise the core's error naming
+    the caller's row, swept filter or not; the next call with good centres drops what checking
+    every path drops."""
+    robot = UR5e(client)
+    q0 = robot.home_joints.copy()
+    q1 = q0 + np.array([0.2, -0.1, 0.1, 0.0, 0.2, 0.0])
+    swept_space(robot).add_path(np.linspace(q0, q1, 5))
+    block = _voxel_block(robot, q1, 0.1)
+    bad = block.copy()
+    bad[7, 1] = np.nan
+    for swept_is_free in (True, False):
+        with pytest.raises(ValueError, match="voxel_centers row 7 must have finite"):
+            CollisionChecker.from_perception(
+                robot, bad, VOXEL_M, [], 0.0, 0.0, self_filter_q=q1, swept_is_free=swept_is_free
+            )
+    checker = CollisionChecker.from_perception(robot, block, VOXEL_M, [], 0.0, 0.0)
+    drop = touched_voxels(robot, block, VOXEL_M + 2 * 0.001, swept_space(robot).paths)
+    assert np.count_nonzero(drop) > 0
+    np.testing.assert_array_equal(checker.voxel_centers, block[~drop])

@@ -528,8 +528,10 @@ class CollisionChecker:
         swept = swept_space(robot)
         drop = swept.dropped_voxels(robot, centres, grown, self_filter_q) if swept_is_free else None
         if drop is None:
+            # directly, in a checker of everything (which raises for bad input as it always did)
             paths = swept.paths if swept_is_free else ()
-            drop = touched_voxels(robot, centres, grown, paths, self_filter_q)
+            checker = build(centres, SWEPT_TOLERANCE_M)
+            drop = _touched_in(checker.core, len(centres), paths, self_filter_q)
         return build(np.ascontiguousarray(centres[~drop]))
 
     @property
@@ -703,10 +705,18 @@ def touched_voxels(
     and self filters of :meth:`CollisionChecker.from_perception`, computed directly (every path
     against every voxel; :meth:`SweptSpace.dropped_voxels` gives the same answer from what it
     checked before)."""
-    out = np.zeros(len(centres), dtype=np.bool_)
     if not len(centres):
-        return out
+        return np.zeros(0, dtype=np.bool_)
     core = _voxel_checker(arm_model(robot), np.ascontiguousarray(centres), cube_m)
+    return _touched_in(core, len(centres), paths, q)
+
+
+def _touched_in(
+    core: Any, n_voxels: int, paths: Sequence[FloatArray], q: ArrayLike | None
+) -> NDArray[np.bool_]:
+    """``(n_voxels,)`` whether the arm intersects each voxel of ``core`` anywhere on ``paths``
+    or at ``q`` (every path against every voxel)."""
+    out = np.zeros(n_voxels, dtype=np.bool_)
     for path in paths:
         out[_voxels_touched(core, path)] = True
     if q is not None:
@@ -735,7 +745,7 @@ def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
 class _HashIndex:
     """Ids of distinct 64-bit hashes in an open-addressing table with linear probing, with
     every operation vectorised: a hash's home slot is its top bits, and a lookup walks from it
-    to the first empty slot. The table is kept at most a quarter full."""
+    to the first empty slot. The table is kept at most half full (a quarter after it grows)."""
 
     def __init__(self) -> None:
         self._bits = 0
@@ -767,11 +777,11 @@ class _HashIndex:
 
     def add(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
         """Add distinct hashes none of which is in the index, with their ids."""
-        if 4 * (self._n + len(hashes)) > len(self._keys):
+        if 2 * (self._n + len(hashes)) > len(self._keys):
             used = self._ids >= 0
             every = np.concatenate([self._keys[used], hashes])
             every_ids = np.concatenate([self._ids[used], ids])
-            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length() + 1))
+            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length()))
             return
         self._probe_in(hashes, ids)
 
@@ -914,8 +924,8 @@ class _SweptVoxels:
     voxel centre given is registered (identified by the exact bits of its centre, found through
     a hash of them, :class:`_HashIndex`) with whether a checked path touches it, and a call
     checks only what it has not checked before: a new path against every registered voxel not
-    yet swept (one kept checker of them, rebuilt once :attr:`REBUILD_AFTER` voxels came after
-    it; those that came after it only where the path's primitives' boxes reach them), and a new
+    yet swept (one kept checker of them, rebuilt once many voxels came after it,
+    :attr:`REBUILD_AFTER`; those only where the path's primitives' boxes reach them), and a new
     voxel against the paths whose boxes reach it (:func:`_path_part_boxes`: boxes that hold
     each primitive on every checked row). A voxel a path's boxes do not reach cannot be touched
     on it, so the answers are those of :func:`touched_voxels` over every path, bit for bit.
@@ -931,8 +941,10 @@ class _SweptVoxels:
     """
 
     #: Voxels registered after the checker of every unswept voxel was built beyond which it is
-    #: rebuilt (until then a new path checks them one by one against its primitives' boxes).
+    #: rebuilt (this many, or a quarter of its voxels if more; until then a new path checks
+    #: them against its primitives' boxes, and those in reach in a checker of their own).
     REBUILD_AFTER = 4096
+    REBUILD_FRACTION = 4
 
     def __init__(
         self,
@@ -1019,20 +1031,44 @@ class _SweptVoxels:
         hit: NDArray[np.bool_] = np.any(np.all(near, axis=2), axis=1)
         return ids[hit]
 
+    #: Voxels beyond which :meth:`_sweep_few` goes row by row, dropping the ones touched.
+    ROW_BY_ROW_AFTER = 2048
+
     def _sweep_few(
         self, ids: NDArray[np.int64], path: FloatArray | None, q: ArrayLike | None = None
     ) -> NDArray[np.int64]:
         """The voxels of ``ids`` the arm intersects on ``path`` (or at ``q``), in a checker of
-        them alone."""
+        them alone.
+
+        Many voxels on a path are checked row by row over ``interpolate_path(path,
+        SWEPT_STEP_RAD)`` (the rows the path query checks, so the union is the same), and
+        the checker is rebuilt without the voxels already touched once they are many: a
+        voxel the arm went through is not tested again on every later row."""
         if not len(ids):
             return ids
-        core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
-        return ids[_voxels_touched(core, path, q)]
+        if path is None or len(ids) <= self.ROW_BY_ROW_AFTER:
+            core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
+            return ids[_voxels_touched(core, path, q)]
+        touched = np.zeros(self._n, dtype=np.bool_)
+        current = ids
+        core = _voxel_checker(self.model, self._centres[current], self.cube_m)
+        since = 0
+        for row in _core.interpolate_path(path, SWEPT_STEP_RAD):
+            hit = current[_voxels_touched(core, None, row)]
+            since += int(np.count_nonzero(~touched[hit]))
+            touched[hit] = True
+            if since > max(256, len(current) // 8):
+                current = current[~touched[current]]
+                core = _voxel_checker(self.model, self._centres[current], self.cube_m)
+                since = 0
+        return ids[touched[ids]]
 
     def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
         """The checker of every unswept voxel registered when it was built (with their ids),
         rebuilt when many voxels were registered after it (:attr:`_pending`)."""
-        if self._main is None or len(self._pending) > self.REBUILD_AFTER:
+        if self._main is None or len(self._pending) > max(
+            self.REBUILD_AFTER, len(self._main[1]) // self.REBUILD_FRACTION
+        ):
             ids = np.flatnonzero(~self._swept).astype(np.int64)
             core = _voxel_checker(self.model, self._centres[ids], self.cube_m) if len(ids) else None
             self._main = (core, ids)
@@ -1060,9 +1096,14 @@ class _SweptVoxels:
     ) -> NDArray[np.int64] | None:
         """Register new rows, checked against every path so far (those whose primitives' boxes
         reach them); their ids (a repeated row gets one id), None on a hash clash."""
-        unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
-        if not np.array_equal(bits[first][inverse.reshape(-1)], bits):
-            return None
+        ordered = np.sort(hashes)
+        if not np.any(ordered[1:] == ordered[:-1]):  # distinct hashes: distinct centres
+            unique, first, inverse = hashes, np.arange(len(hashes)), np.arange(len(hashes))
+        else:
+            unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
+            if not np.array_equal(bits[first][inverse], bits):
+                return None
         fresh = self._append(bits[first], centres[first])
         self._index.add(unique, fresh)
         for k, path in enumerate(self._paths):
