@@ -577,10 +577,12 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     assert MotionSafetyConfig().planning_margins_m == (0.30, 0.15)
     assert MotionSafetyConfig(preferred_canopy_margin_m=None).planning_margins_m == (0.15,)
     assert MotionSafetyConfig(preferred_canopy_margin_m=0.15).planning_margins_m == (0.15,)
+    # a canopy margin beyond the default preferred one plans once, with it
+    assert MotionSafetyConfig(canopy_margin_m=0.4).planning_margins_m == (0.4,)
     off = MotionSafetyConfig(unknown_is_obstacle=False, preferred_canopy_margin_m=0.3)
     assert off.planning_margins_m == (None,)
     with pytest.raises(ValueError, match="preferred_canopy_margin_m must be None or"):
-        MotionSafetyConfig(preferred_canopy_margin_m=0.1)
+        MotionSafetyConfig(preferred_canopy_margin_m=-0.1)
     with pytest.raises(ValueError, match="preferred_canopy_margin_m"):
         MotionSafetyConfig(preferred_canopy_margin_m=float("nan"))
 

@@ -135,7 +135,8 @@ class MotionSafetyConfig:
         arm's collision world, default 0.01: a move keeps a centimetre from what the map holds
         (contacts were found with the arm 1-27 mm from the nearest perceived obstacle).
     preferred_canopy_margin_m : float or None
-        A larger margin (m, >= :attr:`canopy_margin_m`) each move is planned with first: the
+        A larger margin (m) each move is planned with first (one not larger than
+        :attr:`canopy_margin_m` changes nothing): the
         move is planned (IK and path) with the unseen canopy of this margin as obstacle, and
         only when that finds no way is it planned again with :attr:`canopy_margin_m`. The views
         offered do not change (the core planners keep to :attr:`canopy_margin_m`); a move keeps
@@ -166,13 +167,11 @@ class MotionSafetyConfig:
                 )
         preferred = self.preferred_canopy_margin_m
         if preferred is not None and (
-            isinstance(preferred, bool)
-            or not math.isfinite(preferred)
-            or preferred < self.canopy_margin_m
+            isinstance(preferred, bool) or not math.isfinite(preferred) or preferred < 0.0
         ):
             raise ValueError(
                 "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
-                f">= canopy_margin_m={self.canopy_margin_m} (m), got {preferred!r}"
+                f">= 0 (m), got {preferred!r}"
             )
 
     @property
@@ -185,9 +184,9 @@ class MotionSafetyConfig:
     def planning_margins_m(self) -> tuple[float | None, ...]:
         """The canopy margins a move is planned with, in order, until one finds a way:
         ``(preferred_canopy_margin_m, canopy_margin_m)``, or :attr:`unknown_margin_m` alone
-        (also when the preferred margin equals the canopy margin)."""
+        (also when the preferred margin is not larger than the canopy margin)."""
         preferred = self.preferred_canopy_margin_m
-        if not self.unknown_is_obstacle or preferred is None or preferred == self.canopy_margin_m:
+        if not self.unknown_is_obstacle or preferred is None or preferred <= self.canopy_margin_m:
             return (self.unknown_margin_m,)
         return (preferred, self.canopy_margin_m)
 
