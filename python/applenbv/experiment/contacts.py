@@ -43,7 +43,7 @@ from applenbv.episode import EpisodeConfig, run_episode
 from applenbv.geometry import FloatArray
 from applenbv.pipeline import Estimator
 from applenbv.planners import planner_config_type, planner_names
-from applenbv.planners.options import with_options
+from applenbv.planners.options import parse_option, with_options
 from applenbv.world.robot.collision import TRUE_CHECK_STEP_RAD
 from applenbv.world.robot.motion import interpolate
 from applenbv.world.sim import World
@@ -307,13 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--json", type=Path, required=True, help="output file")
     args = parser.parse_args(argv)
-    options = []
-    for text in args.planner_option:
-        key, eq, value = str(text).partition("=")
-        if not (eq and key.strip() and value.strip()):
-            parser.error(f"--planner-option {text!r}: expected KEY=VALUE")
-        options.append((key.strip(), value.strip()))
     try:
+        # the experiment's PLANNER:KEY=VALUE form, with this episode's planner
+        parsed = [parse_option(f"{args.planner}:{text}") for text in args.planner_option]
+        options = [(key, value) for _, key, value in parsed]
         planner_config = with_options(planner_config_type(args.planner)(), options)
     except ValueError as exc:
         parser.error(str(exc))
