@@ -1051,9 +1051,8 @@ impl CollisionChecker {
         self.arm.parts.iter().enumerate().any(|(i, part)| {
             let pose = &poses.parts[i];
             let aabb = part.prim.shape().compute_aabb(pose);
-            self.world.visit(&aabb, |obstacle| {
-                hit(pose, &part.prim, &obstacle.pose, &obstacle.prim)
-            })
+            self.world
+                .visit(&aabb, |obstacle| self.part_hits(poses, i, obstacle))
         })
     }
 
@@ -1344,6 +1343,48 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    /// The quick tests of a voxel's centre against the primitive's bounding capsule (in
+    /// `part_hits`) only ever decide what parry's exact test would: over random configurations
+    /// in a dense cloud of voxels around the arm, `is_valid` equals "no primitive intersects any
+    /// voxel" by parry alone.
+    #[test]
+    fn voxel_quick_tests_agree_with_the_exact_test() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let cloud: Vec<Point3<f64>> = (0..300)
+            .map(|_| {
+                Point3::new(
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(0.0..1.2),
+                )
+            })
+            .collect();
+        let c = checker(&WorldSpec {
+            voxel_centers: &cloud,
+            voxel_size_m: 0.02,
+            ..WorldSpec::default()
+        });
+        let (mut n_free, mut n_hit) = (0, 0);
+        for _ in 0..300 {
+            let q: [f64; N_JOINTS] = std::array::from_fn(|_| rng.gen_range(-3.1..3.1));
+            let poses = c.arm.poses(&q);
+            let exact = c.arm.parts.iter().enumerate().any(|(i, part)| {
+                c.world
+                    .obstacles
+                    .iter()
+                    .any(|o| hit(&poses.parts[i], &part.prim, &o.pose, &o.prim))
+            });
+            assert_eq!(c.any_obstacle_hit(&poses), exact, "{q:?}");
+            if exact {
+                n_hit += 1;
+            } else {
+                n_free += 1;
+            }
+        }
+        assert!(n_free > 10 && n_hit > 10, "free {n_free}, hit {n_hit}");
     }
 
     #[test]
