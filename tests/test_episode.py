@@ -63,6 +63,7 @@ class FakeWorld:
     truth: GroundTruth | None = None
     collide_on: set[int] = field(default_factory=set)
     planned_against: list[PerceivedObstacles | None] = field(default_factory=list)
+    budgets: list[int | None] = field(default_factory=list)
     position: np.ndarray = field(default_factory=lambda: HOME_POSITION.copy())
     rotation: np.ndarray = field(default_factory=lambda: HOME_ROTATION.copy())
     n_requests: int = 0
@@ -101,6 +102,7 @@ class FakeWorld:
         world_from_camera: np.ndarray,
         *,
         planning_world: PerceivedObstacles | None = None,
+        planning_checks: int | None = None,
     ) -> MoveResult:
         request = np.concatenate([np.ravel(position), np.ravel(world_from_camera)])
         if self.last_request is not None and not np.array_equal(request, self.last_request):
@@ -109,6 +111,7 @@ class FakeWorld:
         n, attempt = self.n_views, self.n_requests
         self.n_requests += 1
         self.planned_against.append(planning_world)
+        self.budgets.append(planning_checks)
         if self.fail_all or n in self.fail or attempt in self.fail_requests:
             return MoveResult(
                 False, "ik: unreachable (test)", 1.5, 0.0, float("nan"), float("nan"), 0.0
@@ -437,8 +440,14 @@ class BareMoveWorld(FakeWorld):
         world_from_camera: np.ndarray,
         *,
         planning_world: PerceivedObstacles | None = None,
+        planning_checks: int | None = None,
     ) -> BareMove:  # type: ignore[override]
-        done = super().move_camera_to(position, world_from_camera, planning_world=planning_world)
+        done = super().move_camera_to(
+            position,
+            world_from_camera,
+            planning_world=planning_world,
+            planning_checks=planning_checks,
+        )
         return BareMove(done.success, done.reason, done.ik_ms, done.motion_ms, 0.0, 0.0)
 
 
@@ -553,8 +562,14 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     """With ``preferred_canopy_margin_m``, each move is first planned with the larger unseen
     canopy (more obstacle cells); only a move that finds no way there is planned again with
     ``canopy_margin_m``. The record says which margin the move was made with, and its IK and
-    motion times add up every attempt; a view that fails in both is handed back."""
-    safety = MotionSafetyConfig(canopy_margin_m=0.15, preferred_canopy_margin_m=0.3)
+    motion times add up every attempt; a view that fails in both is handed back. Each attempt
+    gets its own budget of collision checks: the preferred margin's, then the canopy margin's."""
+    safety = MotionSafetyConfig(
+        canopy_margin_m=0.15,
+        preferred_canopy_margin_m=0.3,
+        planning_checks=900,
+        preferred_planning_checks=300,
+    )
     assert safety.planning_margins_m == (0.3, 0.15)
     config = EpisodeConfig(planner_config=NbvConfig(safety=safety))
     # request 0: move 1 in the larger canopy (fails), 1: move 1 again (reached), 2: move 2 in
@@ -565,6 +580,7 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     margins = [(v.reached, v.planning_margin_m) for v in result.views]
     assert margins == [(True, None), (True, 0.15), (True, 0.3), (False, 0.15), (True, 0.3)]
     assert world.n_requests == 6
+    assert world.budgets == [300, 900, 300, 300, 900, 300]
     larger, smaller = world.planned_against[0], world.planned_against[1]
     assert isinstance(larger, PerceivedObstacles)
     assert isinstance(smaller, PerceivedObstacles)
@@ -585,6 +601,13 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
         MotionSafetyConfig(preferred_canopy_margin_m=-0.1)
     with pytest.raises(ValueError, match="preferred_canopy_margin_m"):
         MotionSafetyConfig(preferred_canopy_margin_m=float("nan"))
+    # one margin: one budget, the canopy margin's; budgets are positive ints or None
+    single = MotionSafetyConfig(preferred_canopy_margin_m=None, planning_checks=77)
+    assert single.planning_checks_for(0.15) == 77
+    for name in ("planning_checks", "preferred_planning_checks"):
+        for bad in (0, -5, 2.5, True):
+            with pytest.raises(ValueError, match=f"MotionSafetyConfig.{name} must be None or"):
+                MotionSafetyConfig(**{name: bad})  # type: ignore[arg-type]
 
 
 @pytest.mark.slow

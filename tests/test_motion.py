@@ -225,6 +225,31 @@ def test_no_path_in_time_fails_with_reason(client: int) -> None:
     assert res.planner == "rrtconnect"
 
 
+def test_a_check_budget_ends_the_search_after_the_same_work(client: int) -> None:
+    """With ``max_checks`` the search is bounded by collision checks, not time: a budget too
+    small for the detour fails saying so (and repeats check for check); a sufficient one finds
+    the path the unbudgeted search finds (same seed)."""
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
+    checker = CollisionChecker(client, robot, apples=[(mid_cam, 0.05)])
+    free = plan_motion(robot, checker, q_a, q_b, seed=3)
+    assert free.success
+    assert free.planner == "rrtconnect"
+    short = plan_motion(robot, checker, q_a, q_b, seed=3, max_checks=50)
+    assert not short.success
+    assert short.reason.startswith("no collision-free path found within its check budget")
+    again = plan_motion(robot, checker, q_a, q_b, seed=3, max_checks=50)
+    assert again.n_checks == short.n_checks
+    enough = plan_motion(robot, checker, q_a, q_b, seed=3, max_checks=10 * free.n_checks)
+    assert enough.success
+    assert np.array_equal(enough.path, free.path)
+    assert enough.n_checks == free.n_checks
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="max_checks must be None or an int > 0"):
+            plan_motion(robot, checker, q_a, q_b, max_checks=bad)  # type: ignore[arg-type]
+
+
 def test_bad_arguments_raise(client: int) -> None:
     """Malformed inputs are ValueErrors naming the argument; limits violations are results."""
     robot = UR5e(client)

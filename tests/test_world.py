@@ -103,7 +103,7 @@ def test_move_camera_to_reaches_the_pose_and_scans_from_there() -> None:
     with World(scene, camera=CameraConfig(width=160, height=120)) as world:
         _, rotation = world.camera_pose()
         target = np.array([0.40, -0.15, 0.60])
-        result = world.move_camera_to(target, rotation)
+        result = world.move_camera_to(target, rotation, planning_checks=200_000)
         assert result.success, result.reason
         assert result.reason == "ok"
         assert result.position_error_m <= 1e-3
@@ -144,6 +144,11 @@ def test_bad_arguments_and_closed_world() -> None:
         world.move_camera_to(np.zeros(3), np.eye(3) * 2.0)
     with pytest.raises(ValueError, match="position"):
         world.move_camera_to(np.zeros(2), np.eye(3))
+    q0 = world.robot.joints()
+    for bad in (0, -3, 1.5, True):
+        with pytest.raises(ValueError, match="planning_checks must be None or an int > 0"):
+            world.move_camera_to(np.array([0.4, -0.15, 0.6]), np.eye(3), planning_checks=bad)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(world.robot.joints(), q0)  # a rejected call moves nothing
     world.close()
     world.close()  # idempotent
     with pytest.raises(RuntimeError, match="closed"):

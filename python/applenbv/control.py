@@ -33,7 +33,8 @@ from applenbv.world.scene import Scene, scene_to_toml
 #: Bump when the control's views or the attribution change (invalidates old cache files).
 #: 2: attribution by the nearest true surface sample; per-planner ControlConfig in the key.
 #: 3: the whole scene in the map, apple-class voxels attributed; moves planned on the truth.
-CONTROL_VERSION = 3
+#: 4: each move's path search has a budget of collision checks (the same moves on any load).
+CONTROL_VERSION = 4
 #: Moves the control may make (its planner stops by itself long before).
 CONTROL_MAX_MOVES = 10_000
 

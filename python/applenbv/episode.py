@@ -433,7 +433,10 @@ class _Runner:
             )
             perceived_ms = 1000.0 * (time.perf_counter() - obstacles_start)
             move: MoveLike = self.world.move_camera_to(
-                request.position, request.world_from_camera, planning_world=obstacles
+                request.position,
+                request.world_from_camera,
+                planning_world=obstacles,
+                planning_checks=safety.planning_checks_for(margin),
             )
             # a world that does not report the optional stage times counts them as 0
             times["obstacles_ms"] += perceived_ms + float(getattr(move, "obstacles_ms", 0.0))

@@ -174,9 +174,12 @@ class WorldLike(Protocol[FrameT]):
         world_from_camera: FloatArray,
         *,
         planning_world: PerceivedObstacles | None = None,
+        planning_checks: int | None = None,
     ) -> MoveLike:
         """Move the arm so that the camera reaches the pose, planning against ``planning_world``
-        (what the robot perceived; ``None``: the world's own truth, for oracles only)."""
+        (what the robot perceived; ``None``: the world's own truth, for oracles only), with a
+        budget of ``planning_checks`` collision checks for the path search (``None``: the
+        world's own, e.g. a wall-time limit)."""
         ...
 
     def ground_truth(self) -> GroundTruth:

@@ -145,12 +145,26 @@ class MotionSafetyConfig:
         observed, 0.20-0.32 m from the nearest occupied voxel (``suite:orchard`` scenes 1 and
         19-23, ``nbv``, 6 moves; a diagnosis of 2026-12-24). None: one plan with
         :attr:`canopy_margin_m` (the rule before). Ignored unless :attr:`unknown_is_obstacle`.
+    planning_checks : int or None
+        Budget of collision checks of a move's path search (RRTConnect and its re-checks,
+        :func:`~applenbv.world.robot.motion.plan_motion`'s ``max_checks``) planned with
+        :attr:`canopy_margin_m`, default 400 000 (about 5 s, the limit before, on this
+        project's 2-core machine in the orchard's canopy world). A search then ends after the
+        same work on any machine: the episode's moves do not depend on the machine's load (a
+        wall-time limit alone made them). None: 5 s of wall time, the rule before.
+    preferred_planning_checks : int or None
+        The same budget for the attempt with :attr:`preferred_canopy_margin_m`, default
+        100 000: that world often holds no way at all, and a search that cannot succeed should
+        not cost what one that can (most successful searches on ``suite:orchard`` took under
+        25 000 checks, the longest 262 000). None: 5 s of wall time.
     """
 
     unknown_is_obstacle: bool = True
     canopy_margin_m: float = 0.15
     voxel_padding_m: float = 0.01
     preferred_canopy_margin_m: float | None = 0.30
+    planning_checks: int | None = 400_000
+    preferred_planning_checks: int | None = 100_000
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -173,6 +187,15 @@ class MotionSafetyConfig:
                 "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
                 f">= 0 (m), got {preferred!r}"
             )
+        for name in ("planning_checks", "preferred_planning_checks"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int) or value <= 0
+            ):
+                raise ValueError(
+                    f"MotionSafetyConfig.{name} must be None or an int > 0 (collision checks), "
+                    f"got {value!r}"
+                )
 
     @property
     def unknown_margin_m(self) -> float | None:
@@ -189,6 +212,15 @@ class MotionSafetyConfig:
         if not self.unknown_is_obstacle or preferred is None or preferred <= self.canopy_margin_m:
             return (self.unknown_margin_m,)
         return (preferred, self.canopy_margin_m)
+
+    def planning_checks_for(self, margin_m: float | None) -> int | None:
+        """The check budget of the attempt planned with canopy margin ``margin_m`` (one of
+        :attr:`planning_margins_m`): :attr:`preferred_planning_checks` for the preferred margin
+        when it is tried before another, else :attr:`planning_checks`."""
+        margins = self.planning_margins_m
+        if len(margins) > 1 and margin_m == margins[0]:
+            return self.preferred_planning_checks
+        return self.planning_checks
 
 
 def motion_safety_of(config: object) -> MotionSafetyConfig:

@@ -63,10 +63,14 @@ from applenbv.world.scene import Apple, Branch, Leaf, Scene
 from applenbv.world.textures import apple_texture_path, apple_uvs
 from applenbv.world.truth import scene_truth
 
-__all__ = ["APPLE_PADDING_M", "MoveResult", "PerceivedWorld", "World"]
+__all__ = ["APPLE_PADDING_M", "BUDGETED_PLANNING_CAP_S", "MoveResult", "PerceivedWorld", "World"]
 
 #: Padding added to every apple's radius for collision checking (m), as in the seed.
 APPLE_PADDING_M = 0.02
+#: Wall-time cap (s) of a path search that has a check budget (``planning_checks``): a safety
+#: net only, far beyond what the budgets of :class:`~applenbv.planners.base.MotionSafetyConfig`
+#: take on this project's 2-core machine, so that the budget, not the load, ends a search.
+BUDGETED_PLANNING_CAP_S = 60.0
 _GROUND_HALF_SIZE_M = 2.0
 _GROUND_HALF_THICKNESS_M = 0.01
 _GROUND_RGBA = (0.55, 0.55, 0.55, 1.0)
@@ -469,6 +473,7 @@ class World:
         world_from_camera: ArrayLike,
         *,
         planning_world: PerceivedObstacles | PerceivedWorld | CollisionChecker | None = None,
+        planning_checks: int | None = None,
     ) -> MoveResult:
         """Move the arm so the camera is at ``position`` with orientation ``world_from_camera``.
 
@@ -485,6 +490,12 @@ class World:
             the true world (:meth:`collision_checker`). Whatever was planned against, the
             executed path is then checked against the true world and its contacts reported in
             ``true_collisions``; the move still counts as made.
+        planning_checks
+            Budget of collision checks of the path search
+            (:func:`~applenbv.world.robot.motion.plan_motion`'s ``max_checks``): the same
+            move is found, or not, whatever the machine's load; the wall time is then only
+            capped at :data:`BUDGETED_PLANNING_CAP_S`. None (default): the search has 5 s of
+            wall time.
 
         Returns
         -------
@@ -501,6 +512,12 @@ class World:
             raise ValueError(f"world_from_camera must be a finite (3, 3) array, got {rot.shape}")
         if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0.0:
             raise ValueError("world_from_camera must be a rotation matrix (orthonormal, det +1)")
+        if planning_checks is not None and (
+            isinstance(planning_checks, bool)
+            or not isinstance(planning_checks, int)
+            or planning_checks <= 0
+        ):
+            raise ValueError(f"planning_checks must be None or an int > 0, got {planning_checks!r}")
         target = np.eye(4)
         target[:3, :3] = rot
         target[:3, 3] = pos
@@ -540,7 +557,15 @@ class World:
                 path_length_rad=0.0,
                 obstacles_ms=obstacles_ms,
             )
-        motion = plan_motion(self.robot, checker, q_start, ik.q, seed=move_seed)
+        motion = plan_motion(
+            self.robot,
+            checker,
+            q_start,
+            ik.q,
+            seed=move_seed,
+            timeout_s=5.0 if planning_checks is None else BUDGETED_PLANNING_CAP_S,
+            max_checks=planning_checks,
+        )
         motion_ms = motion.motion_ms
         if not motion.success:
             self.robot.set_joints(q_start)

@@ -8,7 +8,12 @@
    shortens the path.
 3. Every returned path is interpolated to at most ``max_step_rad`` per joint between rows and
    re-checked at a quarter of that step; a path that fails the re-check is not returned (the
-   planner retries with the next seed while time is left).
+   planner retries with the next seed while its budget lasts).
+
+The planning budget is wall time (``timeout_s``), and optionally a number of collision checks
+(``max_checks``): with a check budget the search ends after the same work on any machine, so the
+same seed gives the same answer whatever else the machine is doing (a wall deadline alone
+makes a search that is cut short depend on the load).
 
 With the Rust :class:`~applenbv.world.robot.collision.CollisionChecker` the path checks run in
 the core (one call per path); any other :class:`~applenbv.world.robot.collision.CheckerLike`
@@ -145,6 +150,7 @@ def plan_motion(
     seed: int = 0,
     max_step_rad: float = math.radians(1.0),
     timeout_s: float = 5.0,
+    max_checks: int | None = None,
     simplify: bool = True,
 ) -> MotionResult:
     """A collision-free joint path from ``q_from`` to ``q_to``.
@@ -164,6 +170,11 @@ def plan_motion(
         Largest joint change (rad) between collision checks and between output rows; default 1°.
     timeout_s : float
         Planning time budget (s) for RRTConnect; default 5.
+    max_checks : int or None, keyword-only
+        Budget of collision checks for the whole call (the straight path's, RRTConnect's and
+        the re-checks, counted by ``checker.n_checks``): RRTConnect stops once it is spent. The
+        search then does the same work on any machine (deterministic for a seed) as long as
+        ``timeout_s`` is not reached first. None (default): the wall-time budget only.
     simplify : bool
         Shortcut the RRTConnect path with OMPL's PathSimplifier (default True).
 
@@ -179,7 +190,12 @@ def plan_motion(
     """
     t0 = time.perf_counter()
     a, b = _validate(robot, checker, q_from, q_to, (max_step_rad, timeout_s))
+    if max_checks is not None and (
+        isinstance(max_checks, bool) or not isinstance(max_checks, int) or max_checks <= 0
+    ):
+        raise ValueError(f"max_checks must be None or an int > 0, got {max_checks!r}")
     checks0 = checker.n_checks
+    budget = _Budget(checker, t0 + timeout_s, None if max_checks is None else checks0 + max_checks)
 
     def fail(reason: str, planner: Planner = "none") -> MotionResult:
         empty = np.empty((0, N_JOINTS), dtype=np.float64)
@@ -202,9 +218,29 @@ def plan_motion(
     with checker.holding_joints():
         if _straight_is_free(checker, a, b, max_step_rad):
             return done(interpolate(np.stack([a, b]), max_step_rad), "straight")
-        return _plan(
-            robot, checker, (a, b), seed, (max_step_rad, t0 + timeout_s), simplify, fail, done
-        )
+        return _plan(robot, checker, (a, b), seed, (max_step_rad, budget), simplify, fail, done)
+
+
+@dataclass(frozen=True)
+class _Budget:
+    """What a plan may spend: wall time until ``deadline`` (``time.perf_counter``), and
+    checks until the checker's count reaches ``last_check`` (None: no check budget)."""
+
+    checker: CheckerLike
+    deadline: float
+    last_check: int | None
+
+    def spent(self) -> bool:
+        """The time or the checks are used up."""
+        if self.last_check is not None and self.checker.n_checks >= self.last_check:
+            return True
+        return time.perf_counter() >= self.deadline
+
+    def describe(self) -> str:
+        """What ran out, for a failure's reason."""
+        if self.last_check is not None and self.checker.n_checks >= self.last_check:
+            return "within its check budget"
+        return "in time"
 
 
 def _plan(
@@ -212,20 +248,19 @@ def _plan(
     checker: CheckerLike,
     ends: tuple[FloatArray, FloatArray],
     seed: int,
-    step_deadline: tuple[float, float],
+    step_budget: tuple[float, _Budget],
     simplify: bool,
     fail: Callable[[str, Planner], MotionResult],
     done: Callable[[FloatArray, Planner], MotionResult],
 ) -> MotionResult:
-    """RRTConnect attempts with seeds ``seed, seed + 1, ...`` until one verifies or time is up."""
-    (a, b), (max_step_rad, deadline) = ends, step_deadline
+    """RRTConnect attempts with seeds ``seed, seed + 1, ...`` until one verifies or the budget
+    is spent."""
+    (a, b), (max_step_rad, budget) = ends, step_budget
     verify_step = max_step_rad / 4.0
     attempt = 0
-    while time.perf_counter() < deadline:
+    while not budget.spent():
         try:
-            path = _rrtconnect(
-                robot, checker, a, b, seed + attempt, max_step_rad, deadline, simplify
-            )
+            path = _rrtconnect(robot, checker, a, b, seed + attempt, max_step_rad, budget, simplify)
         except (ImportError, RuntimeError) as err:  # OMPL missing, or a C++ exception from it
             return fail(f"planner error: {type(err).__name__}: {err}", "rrtconnect")
         attempt += 1
@@ -234,7 +269,8 @@ def _plan(
         if first_colliding(checker, path, verify_step) is None:
             return done(interpolate(path, max_step_rad), "rrtconnect")
     return fail(
-        f"no collision-free path found in time (RRTConnect, {attempt} attempt(s))", "rrtconnect"
+        f"no collision-free path found {budget.describe()} (RRTConnect, {attempt} attempt(s))",
+        "rrtconnect",
     )
 
 
@@ -249,7 +285,7 @@ def _rrtconnect(
     q_to: FloatArray,
     seed: int,
     max_step_rad: float,
-    deadline: float,
+    budget: _Budget,
     simplify: bool,
 ) -> FloatArray | None:
     """One seeded RRTConnect run (+ simplification); None when it finds no exact path."""
@@ -278,8 +314,12 @@ def _rrtconnect(
     planner = og.RRTConnect(si)
     planner.setRange(_RRT_RANGE_RAD)
     setup.setPlanner(planner)
-    remaining = deadline - time.perf_counter()
-    if remaining <= 0 or not bool(setup.solve(remaining)) or not setup.haveExactSolutionPath():
+    if budget.spent():
+        return None
+    # RRTConnect asks the condition once per iteration: the budget ends the search
+    if not bool(setup.solve(ob.PlannerTerminationCondition(budget.spent))):
+        return None
+    if not setup.haveExactSolutionPath():
         return None
     geo = setup.getSolutionPath()
     if simplify:
