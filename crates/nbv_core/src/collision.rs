@@ -185,6 +185,8 @@ struct ArmPart {
     axis_radius: f64,
     /// The primitive *is* that capsule (a voxel centre inside it is a hit).
     is_capsule: bool,
+    /// The primitive is the cylinder of that segment and radius.
+    is_cylinder: bool,
 }
 
 /// The arm: its kinematics, primitives and the self-collision pairs.
@@ -295,6 +297,7 @@ impl ArmModel {
             LinkShapeKind::Cylinder => ((s.p0, s.p1), s.radius_m, false),
             LinkShapeKind::Box { .. } => ((mid, mid), bound_radius, false),
         };
+        let is_cylinder = matches!(s.kind, LinkShapeKind::Cylinder);
         Ok(ArmPart {
             frame: s.frame,
             frame_from_part,
@@ -304,6 +307,7 @@ impl ArmModel {
             axis,
             axis_radius,
             is_capsule,
+            is_cylinder,
         })
     }
 
@@ -365,14 +369,21 @@ struct Poses {
 
 /// Distance from `p` to the segment `a`–`b`.
 fn segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    segment_closest(p, a, b).0
+}
+
+/// Distance from `p` to the segment `a`–`b`, and whether the closest point is the foot of the
+/// perpendicular from `p` (its projection falls between the ends; false for a point segment).
+fn segment_closest(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> (f64, bool) {
     let ab = b - a;
     let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 {
-        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    let (t, between) = if len2 > 0.0 {
+        let t = (p - a).dot(&ab) / len2;
+        (t.clamp(0.0, 1.0), (0.0..=1.0).contains(&t))
     } else {
-        0.0
+        (0.0, false)
     };
-    (p - (a + ab * t)).norm()
+    ((p - (a + ab * t)).norm(), between)
 }
 
 /// What kind of obstacle a [`ContactOther::Obstacle`] is.
@@ -389,6 +400,15 @@ pub enum ObstacleKind {
     /// An oriented box (index into the world's boxes).
     Box,
 }
+
+/// Every [`ObstacleKind`], in the order of their discriminants (`kind as usize` indexes it).
+const OBSTACLE_KINDS: [ObstacleKind; 5] = [
+    ObstacleKind::Sphere,
+    ObstacleKind::Capsule,
+    ObstacleKind::Cylinder,
+    ObstacleKind::Voxel,
+    ObstacleKind::Box,
+];
 
 impl ObstacleKind {
     /// Lower-case name (`"sphere"`, `"capsule"`, `"cylinder"`, `"voxel"`).
@@ -983,11 +1003,37 @@ impl CollisionChecker {
         waypoints: &[[f64; N_JOINTS]],
         max_step_rad: f64,
     ) -> Result<Vec<(ObstacleKind, usize)>> {
-        let mut out = std::collections::BTreeSet::new();
+        // an obstacle touched on one row is not tested again on the next ones
+        let mut touched: Vec<Vec<bool>> = OBSTACLE_KINDS
+            .iter()
+            .map(|&kind| vec![false; self.world.count(kind)])
+            .collect();
         for q in interpolate(waypoints, max_step_rad)? {
-            self.collect_touched(&self.arm.poses(&q), &mut out);
+            let poses = self.arm.poses(&q);
+            for (i, part) in self.arm.parts.iter().enumerate() {
+                let aabb = part.prim.shape().compute_aabb(&poses.parts[i]);
+                self.world.visit(&aabb, |obstacle| {
+                    let seen = &mut touched[obstacle.kind as usize][obstacle.index];
+                    if !*seen && self.part_hits(&poses, i, obstacle) {
+                        *seen = true;
+                    }
+                    false
+                });
+            }
         }
-        Ok(out.into_iter().collect())
+        let mut out: Vec<(ObstacleKind, usize)> = OBSTACLE_KINDS
+            .iter()
+            .zip(&touched)
+            .flat_map(|(&kind, flags)| {
+                flags
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &t)| t)
+                    .map(move |(index, _)| (kind, index))
+            })
+            .collect();
+        out.sort_unstable();
+        Ok(out)
     }
 
     fn collect_touched(
@@ -1008,20 +1054,25 @@ impl CollisionChecker {
     }
 
     /// Whether arm primitive `i` (at `poses`) intersects `obstacle`. Voxel cubes first get the
-    /// quick tests of their centre against the primitive's bounding capsule (no intersection
-    /// possible beyond its radius plus the cube's half diagonal; a centre inside a capsule
-    /// primitive is a hit), then parry's exact test.
+    /// quick tests of their centre `c` (distance `d` to the primitive's axis) that decide what
+    /// the exact test would: no intersection is possible when `d` exceeds the bounding radius
+    /// plus the cube's half diagonal; a capsule of radius `r` whose axis comes within `r + h`
+    /// of `c` (`h` the cube's half edge) reaches the ball of radius `h` inside the cube, and so
+    /// does a cylinder when the closest axis point is the foot of the perpendicular from `c`
+    /// (then the closest point of the cylinder is on its side). Only the cubes in between get
+    /// parry's exact test.
     fn part_hits(&self, poses: &Poses, i: usize, obstacle: &Obstacle) -> bool {
         let part = &self.arm.parts[i];
         let voxel_half_m = self.world.voxel_size_m / 2.0;
         if obstacle.kind == ObstacleKind::Voxel {
             let c = Point3::from(obstacle.pose.translation.vector);
             let (a, b) = &poses.axes[i];
-            let d = segment_distance(&c, a, b);
+            let (d, between) = segment_closest(&c, a, b);
             if d > part.axis_radius + voxel_half_m * 3f64.sqrt() {
                 return false;
             }
-            if part.is_capsule && d <= part.axis_radius {
+            let side = part.is_capsule || (part.is_cylinder && between);
+            if side && d <= part.axis_radius + voxel_half_m {
                 return true;
             }
         }
@@ -1347,8 +1398,8 @@ mod tests {
 
     /// The quick tests of a voxel's centre against the primitive's bounding capsule (in
     /// `part_hits`) only ever decide what parry's exact test would: over random configurations
-    /// in a dense cloud of voxels around the arm, `is_valid` equals "no primitive intersects any
-    /// voxel" by parry alone.
+    /// in a cloud of voxels around the arm, `is_valid` equals "no primitive intersects any
+    /// voxel" by parry alone, and the touched voxels are the ones parry alone finds.
     #[test]
     fn voxel_quick_tests_agree_with_the_exact_test() {
         use rand::{Rng, SeedableRng};
@@ -1378,6 +1429,20 @@ mod tests {
                     .any(|o| hit(&poses.parts[i], &part.prim, &o.pose, &o.prim))
             });
             assert_eq!(c.any_obstacle_hit(&poses), exact, "{q:?}");
+            let exact_set: Vec<(ObstacleKind, usize)> = c
+                .world
+                .obstacles
+                .iter()
+                .filter(|o| {
+                    c.arm
+                        .parts
+                        .iter()
+                        .enumerate()
+                        .any(|(i, part)| hit(&poses.parts[i], &part.prim, &o.pose, &o.prim))
+                })
+                .map(|o| (o.kind, o.index))
+                .collect();
+            assert_eq!(c.touched_obstacles(&q), exact_set, "{q:?}");
             if exact {
                 n_hit += 1;
             } else {
@@ -1385,6 +1450,43 @@ mod tests {
             }
         }
         assert!(n_free > 10 && n_hit > 10, "free {n_free}, hit {n_hit}");
+    }
+
+    /// A path's touched obstacles (each tested until touched once) are the union of the
+    /// touched obstacles of its rows.
+    #[test]
+    fn touched_on_a_path_is_the_union_over_its_rows() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let cloud: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                Point3::new(
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(0.0..1.2),
+                )
+            })
+            .collect();
+        let spheres = [(Point3::new(0.3, 0.2, 0.5), 0.05)];
+        let c = checker(&WorldSpec {
+            voxel_centers: &cloud,
+            voxel_size_m: 0.03,
+            spheres: &spheres,
+            ..WorldSpec::default()
+        });
+        let ends = [
+            HOME,
+            [0.4, -1.2, 1.0, -1.5, -1.2, 0.3],
+            [-0.6, -1.9, 1.6, -0.9, -1.5, -0.4],
+        ];
+        let step = 0.01;
+        let path = c.touched_obstacles_on_path(&ends, step).unwrap();
+        let mut union = std::collections::BTreeSet::new();
+        for q in interpolate(&ends, step).unwrap() {
+            union.extend(c.touched_obstacles(&q));
+        }
+        assert!(union.len() > 20, "{}", union.len());
+        assert_eq!(path, union.into_iter().collect::<Vec<_>>());
     }
 
     #[test]
