@@ -367,11 +367,6 @@ struct Poses {
     axes: Vec<(Point3<f64>, Point3<f64>)>,
 }
 
-/// Distance from `p` to the segment `a`–`b`.
-fn segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
-    segment_closest(p, a, b).0
-}
-
 /// Distance from `p` to the segment `a`–`b`, and whether the closest point is the foot of the
 /// perpendicular from `p` (its projection falls between the ends; false for a point segment).
 fn segment_closest(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> (f64, bool) {
