@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as p
 import pytest
+from scipy.ndimage import distance_transform_edt
 
 from applenbv import VoxelMap
 from applenbv.episode import run_episode
@@ -16,12 +17,7 @@ from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
 from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
-from applenbv.planners.safety import (
-    CanopyRegion,
-    CanopyTracker,
-    UnseenCanopy,
-    unknown_canopy_centers,
-)
+from applenbv.planners.safety import UnseenCanopy, unknown_canopy_centers
 from applenbv.world.robot import UR5e, plan_motion
 from applenbv.world.robot import collision as collision_module
 from applenbv.world.robot.collision import (
@@ -80,14 +76,13 @@ def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_vox
     # behind the wall is unseen canopy; in front of it, on a carved ray, is not; nor far away
     inside = canopy.contains(np.array([[0.53, 0.0, 0.5], [0.47, 0.0, 0.5], [0.8, 0.0, 0.5]]))
     np.testing.assert_array_equal(inside, [True, False, False])
-    assert CanopyRegion.of(VoxelMap(VOXEL_M), 0.1) is None
     assert unknown_canopy_centers(VoxelMap(VOXEL_M), 0.1).shape == (0, 3)
     with pytest.raises(ValueError, match="margin_m"):
         unknown_canopy_centers(vmap, -0.1)
     with pytest.raises(ValueError, match="margin_m"):
         UnseenCanopy(vmap, math.nan)
     with pytest.raises(ValueError, match="MAX_CANOPY_CELLS"):
-        CanopyRegion.of(vmap, 2.5)  # a 5 m cube around the wall
+        unknown_canopy_centers(vmap, 2.5)  # a 5 m cube around the wall
 
 
 def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:
@@ -156,39 +151,48 @@ def _patch_map(size_m: float, patches: list[tuple[float, float, float]]) -> Voxe
     return vmap
 
 
-def test_canopy_tracker_region_is_the_distance_transforms_region_map_after_map() -> None:
-    """Fed maps whose occupied voxels come, go, spread far out, vanish and change size, the
-    tracker's region (counts of the balls of the voxels that changed) is CanopyRegion.of's
-    (a distance transform of the whole grown box), same box and same cells, every time; and
-    its unknown cells are unknown_canopy_centers'."""
+def _reference_canopy(vmap: VoxelMap, margin: float) -> np.ndarray:
+    """The unseen canopy by scipy's Euclidean distance transform of the occupied cells over
+    their box grown by ``floor(margin / size + 1e-9)`` cells (the rule before the core had it)."""
+    keys = np.asarray(vmap.occupied_keys(), dtype=np.int64).reshape(-1, 3)
+    if len(keys) == 0:
+        return np.zeros((0, 3))
+    size = float(vmap.voxel_size_m)
+    grow = int(np.floor(margin / size + 1e-9))
+    lo = keys.min(axis=0) - grow
+    dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
+    empty = np.ones(dims, dtype=np.bool_)
+    local = keys - lo
+    empty[local[:, 0], local[:, 1], local[:, 2]] = False
+    mask = distance_transform_edt(empty) * size <= margin + 1e-9
+    centres = (np.argwhere(mask) + lo + 0.5) * size
+    return centres[np.asarray(vmap.query(centres)) == VoxelMap.UNKNOWN]
+
+
+def test_the_cores_unseen_canopy_is_the_distance_transforms_map_after_map() -> None:
+    """On maps whose occupied voxels come, go, spread far out, vanish and change size, the
+    core's cells (VoxelMap.unknown_near_occupied) are those of scipy's distance transform of
+    the whole grown box, bit for bit, for margins on and just off whole voxel counts and for
+    the preferred 0.30 m margin; UnseenCanopy's k-d tree agrees on every one of them."""
     sequence = [
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5)]),
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5), (0.55, 0.12, 0.5)]),
-        _patch_map(VOXEL_M, [(0.55, 0.12, 0.5), (0.6, -0.1, 0.4)]),  # the first patch went
-        _patch_map(VOXEL_M, [(0.6, -0.1, 0.4), (1.5, 0.8, 1.2)]),  # beyond the kept counts
+        _patch_map(VOXEL_M, [(0.55, 0.12, 0.5), (0.6, -0.1, 0.4)]),
+        _patch_map(VOXEL_M, [(0.6, -0.1, 0.4), (1.5, 0.8, 1.2)]),
         VoxelMap(VOXEL_M),
         _patch_map(0.02, [(0.5, 0.0, 0.5)]),
         _patch_map(0.02, [(0.5, 0.02, 0.5)]),
     ]
-    # 0.21 m at 1 cm: a ball of more cells than 16-bit counts hold, so 32-bit counts
-    for margin in (0.05, 0.1499999995, 0.21):
-        tracker = CanopyTracker(margin)
+    for margin in (0.05, 0.1499999995, 0.21, 0.30):
         for vmap in sequence:
-            expected = CanopyRegion.of(vmap, margin)
-            found = tracker.region(vmap)
-            if expected is None:
-                assert found is None
-                continue
-            assert found is not None
-            np.testing.assert_array_equal(found.key_min, expected.key_min)
-            np.testing.assert_array_equal(found.mask, expected.mask)
-            assert found.mask.any()
-            assert not found.mask.all()
-            np.testing.assert_array_equal(
-                tracker.unknown_centers(vmap), unknown_canopy_centers(vmap, margin)
-            )
+            found = unknown_canopy_centers(vmap, margin)
+            expected = _reference_canopy(vmap, margin)
+            np.testing.assert_array_equal(found, expected)
+            if vmap.n_occupied:
+                assert len(found) > 0
+                assert UnseenCanopy(vmap, margin).contains(found).all()
     with pytest.raises(ValueError, match="margin_m"):
-        CanopyTracker(-0.01)
+        sequence[0].unknown_near_occupied(-0.01)
 
 
 def test_swept_space_keeps_paths_in_order() -> None:

@@ -837,6 +837,16 @@ class VoxelMap:
         non-finite `margin_m`, or when the search would exceed ``2**30`` (voxel, offset) pairs
         or the region `max_voxels` voxels.
         """
+    def unknown_near_occupied(self, margin_m: float) -> NDArray[np.int64]:
+        """Keys of the never-observed cells within `margin_m` of an occupied voxel, (U, 3)
+        int64, sorted.
+
+        A cell at squared key distance ``d2`` from the nearest occupied voxel's key (any class)
+        is within when ``sqrt(d2) * voxel_size_m <= margin_m + 1e-9``; the cells searched are
+        the occupied voxels' bounding box grown by ``floor(margin_m / voxel_size_m + 1e-9)``
+        cells (an exact distance transform over it). Raises `NbvError` for a negative or
+        non-finite `margin_m`, or a grown box of more than ``2**26`` cells.
+        """
     def frontier_keys(
         self, *, box_min_m: ArrayLike | None = None, box_max_m: ArrayLike | None = None
     ) -> NDArray[np.int64]:

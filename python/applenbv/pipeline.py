@@ -29,7 +29,7 @@ import numpy.typing as npt
 from applenbv._core import LABEL_APPLE, LABEL_OTHER, Sphere, VoxelMap, bin_counts, fit_spheres
 from applenbv.geometry import FloatArray, IntArray
 from applenbv.planners.base import Planner, PlannerState, ViewRequest
-from applenbv.planners.safety import CanopyTracker
+from applenbv.planners.safety import unknown_canopy_centers
 from applenbv.protocols import PerceivedObstacles, ScanLike
 
 __all__ = [
@@ -227,7 +227,6 @@ class Estimator:
         self._spheres: list[Sphere] = []
         self._n_scans = 0
         # the unseen canopy of the map for each margin asked, kept up to date scan by scan
-        self._canopy: dict[float, CanopyTracker] = {}
 
     @property
     def voxel_map(self) -> VoxelMap:
@@ -372,8 +371,6 @@ class Estimator:
             voxel (the unseen canopy, :func:`~applenbv.planners.safety.unknown_canopy_centers`)
             are obstacles too, appended after the occupied voxels (a cell the robot never saw
             next to the tree may hold a branch). ``None`` (default): the occupied voxels only.
-            The estimator keeps the canopy up to date from one call to the next
-            (:class:`~applenbv.planners.safety.CanopyTracker`: the same cells).
         voxel_padding_m : float, keyword-only
             Growth of every voxel cube on each side (m, >= 0), default 0: the obstacles' cube
             edge :attr:`~applenbv.protocols.PerceivedObstacles.voxel_size_m` is the map's voxel
@@ -398,11 +395,7 @@ class Estimator:
             )
         voxels = np.asarray(self._map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
         if unknown_margin_m is not None:
-            tracker = self._canopy.get(unknown_margin_m)
-            if tracker is None or isinstance(unknown_margin_m, bool):
-                tracker = CanopyTracker(unknown_margin_m)  # checks the margin
-                self._canopy[unknown_margin_m] = tracker
-            unknown = tracker.unknown_centers(self._map)
+            unknown = unknown_canopy_centers(self._map, unknown_margin_m)  # checks the margin
             voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
         return PerceivedObstacles(
             voxel_centers_in_world=voxels,

@@ -465,6 +465,17 @@ impl PyVoxelMap {
         flat.into_pyarray(py).reshape([n, N_CLASSES])
     }
 
+    /// Keys of the never-observed cells within `margin_m` of an occupied voxel, sorted.
+    fn unknown_near_occupied<'py>(
+        &self,
+        py: Python<'py>,
+        margin_m: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let margin = scalar(margin_m, "margin_m")?;
+        let keys = detach(py, || self.read().unknown_near_occupied(margin))?;
+        keys_array(py, &keys)
+    }
+
     /// Keys of the region of interest around the occupied voxels of class `label`, sorted.
     #[pyo3(signature = (margin_m, *, label = None))]
     fn region_of_interest<'py>(

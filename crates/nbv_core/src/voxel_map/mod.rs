@@ -114,6 +114,7 @@ mod grouping;
 mod hash;
 mod io;
 mod labels;
+mod near;
 mod params;
 mod query;
 mod ray;
@@ -130,6 +131,7 @@ use crate::NbvError;
 pub use hash::KeyHasher;
 use hash::KeyMap;
 pub use labels::{class_of, ClassCounts, Label, LABEL_APPLE, LABEL_OTHER, N_CLASSES};
+pub use near::NEAR_MAX_CELLS;
 pub use params::{
     RayMode, VoxelMapParams, DEFAULT_MAX_VOXELS, MAX_VOXELS_LIMIT, VOXEL_SIZE_MAX_M,
     VOXEL_SIZE_MIN_M,

@@ -1,0 +1,262 @@
+//! Never-observed cells near occupied ones: an exact Euclidean distance transform of the
+//! occupied cells over their bounding box grown by the margin.
+
+use super::{VoxelKey, VoxelMap, VoxelState};
+use crate::error::{NbvError, Result};
+
+/// Most cells of the grown box [`VoxelMap::unknown_near_occupied`] works on (2^26: a 4 m cube
+/// at 1 cm; the transform takes 8 bytes per cell).
+pub const NEAR_MAX_CELLS: u64 = 1 << 26;
+
+impl VoxelMap {
+    /// The never-observed cells whose centre lies within `margin_m` of an occupied voxel's
+    /// centre (Euclidean, any class), sorted by key.
+    ///
+    /// A cell at squared key distance `d²` from the nearest occupied voxel is within when
+    /// `sqrt(d²) · voxel_size_m <= margin_m + 1e-9` (the test in `f64`, so a margin that is a
+    /// whole number of voxels up to rounding keeps its boundary cells). The search covers the
+    /// occupied voxels' bounding box grown by `floor(margin_m / voxel_size_m + 1e-9)` cells on
+    /// each side, every cell that close; it computes the squared distances with the separable
+    /// transform of Felzenszwalb and Huttenlocher (exact on the integer grid), one pass per axis.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0);
+    /// [`NbvError::LimitExceeded`] when the grown box holds more than [`NEAR_MAX_CELLS`] cells.
+    pub fn unknown_near_occupied(&self, margin_m: f64) -> Result<Vec<VoxelKey>> {
+        if !(margin_m.is_finite() && margin_m >= 0.0) {
+            return Err(NbvError::invalid(
+                "margin_m",
+                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
+            ));
+        }
+        let keys = self.occupied_keys();
+        let Some(first) = keys.first() else {
+            return Ok(Vec::new());
+        };
+        let size = self.params.voxel_size_m;
+        let threshold = margin_m + 1e-9;
+        let limit = squared_limit(threshold, size);
+        let grow = (margin_m / size + 1e-9).floor() as i64;
+        let (mut lo, mut hi) = (first.map(i64::from), first.map(i64::from));
+        for k in &keys {
+            for a in 0..3 {
+                lo[a] = lo[a].min(i64::from(k[a]));
+                hi[a] = hi[a].max(i64::from(k[a]));
+            }
+        }
+        let lo = lo.map(|v| v - grow);
+        let dims = [0, 1, 2].map(|a| (hi[a] + grow - lo[a] + 1) as u64);
+        let n_cells = dims.iter().try_fold(1_u64, |acc, &d| acc.checked_mul(d));
+        let n_cells = match n_cells {
+            Some(n) if n <= NEAR_MAX_CELLS => n as usize,
+            _ => {
+                return Err(NbvError::LimitExceeded {
+                    what: "the box of the occupied voxels grown by margin_m",
+                    needed: format!("{dims:?} cells (margin_m = {margin_m} m)"),
+                    limit: format!("{NEAR_MAX_CELLS} cells (MAX_CANOPY_CELLS)"),
+                    hint: "give the map the tree only, larger voxels or a smaller margin",
+                })
+            }
+        };
+        let [nx, ny, nz] = dims.map(|d| d as usize);
+        // squared distances capped at `cap`: a cap above the limit changes no answer (the
+        // transform of min(f, cap) is min(transform of f, cap))
+        let cap = limit + 1;
+        let mut grid = vec![cap; n_cells];
+        for k in &keys {
+            let [x, y, z] = [0, 1, 2].map(|a| (i64::from(k[a]) - lo[a]) as usize);
+            grid[(x * ny + y) * nz + z] = 0;
+        }
+        let mut line = LineTransform::default();
+        // z: contiguous lines
+        for chunk in grid.chunks_mut(nz) {
+            line.run_in_place(chunk, cap);
+        }
+        // y: within each x slab, stride nz
+        let mut buffer = Vec::new();
+        for slab in grid.chunks_mut(ny * nz) {
+            for z in 0..nz {
+                buffer.clear();
+                buffer.extend((0..ny).map(|y| slab[y * nz + z]));
+                line.run_in_place(&mut buffer, cap);
+                for (y, &v) in buffer.iter().enumerate() {
+                    slab[y * nz + z] = v;
+                }
+            }
+        }
+        // x: stride ny * nz
+        let plane = ny * nz;
+        for j in 0..plane {
+            buffer.clear();
+            buffer.extend((0..nx).map(|x| grid[x * plane + j]));
+            line.run_in_place(&mut buffer, cap);
+            for (x, &v) in buffer.iter().enumerate() {
+                grid[x * plane + j] = v;
+            }
+        }
+        let mut out = Vec::new();
+        for (i, &d2) in grid.iter().enumerate() {
+            if d2 == 0 || d2 > limit {
+                continue;
+            }
+            let (x, rest) = (i / plane, i % plane);
+            let (y, z) = (rest / nz, rest % nz);
+            let key = [
+                (lo[0] + x as i64) as i32,
+                (lo[1] + y as i64) as i32,
+                (lo[2] + z as i64) as i32,
+            ];
+            if self.state(key) == VoxelState::Unknown {
+                out.push(key);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The largest squared key distance `d²` with `sqrt(d²) · size <= threshold` (0 when none
+/// larger is; the test is made in `f64` exactly as stated).
+fn squared_limit(threshold: f64, size: f64) -> i64 {
+    let within = |d2: i64| (d2 as f64).sqrt() * size <= threshold;
+    let mut limit = ((threshold / size).powi(2)) as i64;
+    while limit > 0 && !within(limit) {
+        limit -= 1;
+    }
+    while within(limit + 1) {
+        limit += 1;
+    }
+    limit
+}
+
+/// Scratch space of the 1-D squared distance transform (lower envelope of parabolas).
+#[derive(Default)]
+struct LineTransform {
+    sites: Vec<usize>,
+    bounds: Vec<f64>,
+    out: Vec<i64>,
+}
+
+impl LineTransform {
+    /// `f[q] <- min_p (q - p)² + f[p]`, in place; a line of `cap` only stays as it is.
+    fn run_in_place(&mut self, f: &mut [i64], cap: i64) {
+        if f.iter().all(|&v| v >= cap) {
+            return;
+        }
+        let n = f.len();
+        let value = |q: usize| f[q] + (q * q) as i64;
+        self.sites.clear();
+        self.bounds.clear();
+        self.sites.push(0);
+        self.bounds.push(f64::NEG_INFINITY);
+        self.bounds.push(f64::INFINITY);
+        for q in 1..n {
+            loop {
+                let p = *self.sites.last().unwrap_or(&0);
+                let s = (value(q) - value(p)) as f64 / (2 * (q - p)) as f64;
+                let k = self.sites.len() - 1;
+                if s <= self.bounds[k] && k > 0 {
+                    self.sites.pop();
+                    self.bounds.pop();
+                    continue;
+                }
+                self.sites.push(q);
+                self.bounds[k + 1] = s;
+                self.bounds.push(f64::INFINITY);
+                break;
+            }
+        }
+        self.out.clear();
+        let mut k = 0;
+        for q in 0..n {
+            while self.bounds[k + 1] < q as f64 {
+                k += 1;
+            }
+            let p = self.sites[k];
+            let d = q.abs_diff(p) as i64;
+            self.out.push(d * d + f[p]);
+        }
+        f.copy_from_slice(&self.out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The brute force: every cell of the grown box against every occupied voxel.
+    fn brute(map: &VoxelMap, margin_m: f64) -> Vec<VoxelKey> {
+        let keys = map.occupied_keys();
+        if keys.is_empty() {
+            return Vec::new();
+        }
+        let size = map.voxel_size_m();
+        let grow = (margin_m / size + 1e-9).floor() as i32;
+        let lo = [0, 1, 2].map(|a| keys.iter().map(|k| k[a]).min().unwrap_or(0) - grow);
+        let hi = [0, 1, 2].map(|a| keys.iter().map(|k| k[a]).max().unwrap_or(0) + grow);
+        let mut out = Vec::new();
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    let near = keys.iter().any(|k| {
+                        let d2 = [x - k[0], y - k[1], z - k[2]]
+                            .iter()
+                            .map(|&d| i64::from(d) * i64::from(d))
+                            .sum::<i64>();
+                        (d2 as f64).sqrt() * size <= margin_m + 1e-9
+                    });
+                    if near && map.state([x, y, z]) == VoxelState::Unknown {
+                        out.push([x, y, z]);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn scanned_map(size: f64, seed: u64) -> VoxelMap {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut map = VoxelMap::new(size).unwrap();
+        // scattered patches seen from the origin: occupied surfaces, carved free space in front
+        let points: Vec<[f64; 3]> = (0..400)
+            .map(|_| {
+                [
+                    rng.gen_range(0.4..0.6),
+                    rng.gen_range(-0.12..0.12),
+                    rng.gen_range(0.3..0.5),
+                ]
+            })
+            .collect();
+        map.insert_scan(&points, [0.0, 0.0, 0.4], None).unwrap();
+        map
+    }
+
+    /// Equal to the brute force on scanned maps, for margins on and off whole voxel counts.
+    #[test]
+    fn unknown_near_occupied_is_the_brute_force() {
+        for (size, seed) in [(0.01, 1), (0.02, 2), (0.015, 3)] {
+            let map = scanned_map(size, seed);
+            assert!(map.n_occupied() > 50);
+            for margin in [0.0, 0.03, 0.05, 0.06 - 5e-10, 0.071] {
+                let found = map.unknown_near_occupied(margin).unwrap();
+                assert_eq!(found, brute(&map, margin), "size {size} margin {margin}");
+                if margin > 0.0 {
+                    assert!(!found.is_empty());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn empty_maps_bad_margins_and_huge_boxes() {
+        let empty = VoxelMap::new(0.01).unwrap();
+        assert!(empty.unknown_near_occupied(0.1).unwrap().is_empty());
+        let map = scanned_map(0.01, 4);
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            let err = map.unknown_near_occupied(bad).unwrap_err().to_string();
+            assert!(err.starts_with("margin_m must be"), "{err}");
+        }
+        let err = map.unknown_near_occupied(2.5).unwrap_err().to_string();
+        assert!(err.contains("MAX_CANOPY_CELLS"), "{err}");
+    }
+}
