@@ -274,18 +274,12 @@ def _voxel_block(robot: UR5e, q: np.ndarray, half_m: float) -> np.ndarray:
     return np.ascontiguousarray((keys + 0.5) * VOXEL_M)
 
 
-@pytest.mark.parametrize("row_by_row_after", [None, 0])
-def test_remembered_swept_filter_drops_what_checking_every_path_drops(
-    client: int, monkeypatch: pytest.MonkeyPatch, row_by_row_after: int | None
-) -> None:
+def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: int) -> None:
     """Over a sequence of perceived worlds whose voxels come, go and come back, with paths
     added between them, SweptSpace.dropped_voxels (which checks only new paths against the
     voxels and new voxels against the earlier paths) drops exactly the voxels touched_voxels
     finds by checking every path against every voxel, with and without the self filter; voxels
-    first seen after the path that swept them are among the dropped ones. Also with every
-    check of a few voxels on a path made row by row (``row_by_row_after=0``)."""
-    if row_by_row_after is not None:
-        monkeypatch.setattr(collision_module._SweptVoxels, "ROW_BY_ROW_AFTER", row_by_row_after)
+    first seen after the path that swept them are among the dropped ones."""
     robot = UR5e(client)
     rng = np.random.default_rng(7)
     q = robot.home_joints.copy()

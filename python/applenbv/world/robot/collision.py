@@ -1031,37 +1031,15 @@ class _SweptVoxels:
         hit: NDArray[np.bool_] = np.any(np.all(near, axis=2), axis=1)
         return ids[hit]
 
-    #: Voxels beyond which :meth:`_sweep_few` goes row by row, dropping the ones touched.
-    ROW_BY_ROW_AFTER = 2048
-
     def _sweep_few(
         self, ids: NDArray[np.int64], path: FloatArray | None, q: ArrayLike | None = None
     ) -> NDArray[np.int64]:
         """The voxels of ``ids`` the arm intersects on ``path`` (or at ``q``), in a checker of
-        them alone.
-
-        Many voxels on a path are checked row by row over ``interpolate_path(path,
-        SWEPT_STEP_RAD)`` (the rows the path query checks, so the union is the same), and
-        the checker is rebuilt without the voxels already touched once they are many: a
-        voxel the arm went through is not tested again on every later row."""
+        them alone (the core tests a voxel on a path's rows only until it is touched once)."""
         if not len(ids):
             return ids
-        if path is None or len(ids) <= self.ROW_BY_ROW_AFTER:
-            core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
-            return ids[_voxels_touched(core, path, q)]
-        touched = np.zeros(self._n, dtype=np.bool_)
-        current = ids
-        core = _voxel_checker(self.model, self._centres[current], self.cube_m)
-        since = 0
-        for row in _core.interpolate_path(path, SWEPT_STEP_RAD):
-            hit = current[_voxels_touched(core, None, row)]
-            since += int(np.count_nonzero(~touched[hit]))
-            touched[hit] = True
-            if since > max(256, len(current) // 8):
-                current = current[~touched[current]]
-                core = _voxel_checker(self.model, self._centres[current], self.cube_m)
-                since = 0
-        return ids[touched[ids]]
+        core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
+        return ids[_voxels_touched(core, path, q)]
 
     def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
         """The checker of every unswept voxel registered when it was built (with their ids),
