@@ -10,7 +10,7 @@ import pybullet as p
 import pytest
 from scipy.ndimage import distance_transform_edt
 
-from applenbv import VoxelMap
+from applenbv import VoxelMap, _core
 from applenbv.episode import run_episode
 from applenbv.pipeline import Estimator
 from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
@@ -331,18 +331,35 @@ def test_a_hash_clash_falls_back_to_checking_every_path(
     np.testing.assert_array_equal(checker.voxel_centers, block[~drop])
 
 
-def test_batch_frames_of_the_swept_boxes_are_the_cores_frames(client: int) -> None:
-    """The frames the swept filter's boxes are computed from (all rows of a path at once) are
-    the core's ArmModel.frames to within 1e-12 m, for a robot off the origin with the seed
-    camera mount, at random joints."""
+def test_the_swept_boxes_hold_the_arm_on_every_row(client: int) -> None:
+    """The boxes the swept filter prunes with (the core's ArmModel.part_boxes_on_path) hold,
+    for a robot off the origin with the seed camera mount, the camera primitive's centre and
+    every frame origin on every checked row of a path; a larger margin grows them by exactly
+    the difference."""
     scene = resolve_scene("seed")
     robot = UR5e(
         client, base_in_world=scene.robot_base, flange_from_camera=scene.camera.flange_from_camera
     )
-    rows = np.random.default_rng(0).uniform(-np.pi, np.pi, (50, 6))
-    batch = collision_module._ArmBounds.of(robot).frames(rows)
     model = collision_module.arm_model(robot)
-    np.testing.assert_allclose(batch, np.stack([model.frames(r) for r in rows]), atol=1e-12)
+    path = np.random.default_rng(0).uniform(-np.pi, np.pi, (4, 6))
+    boxes = collision_module._path_part_boxes(model, path)
+    assert boxes.shape == (len(robot.shapes), 2, 3)
+    names = list(robot.link_names)
+    for row in _core.interpolate_path(path, collision_module.SWEPT_STEP_RAD):
+        frames = np.asarray(model.frames(row))
+        for k, shape in enumerate(robot.shapes):
+            centre = frames[names.index(shape.link)] @ np.append(
+                (np.asarray(shape.p0) + np.asarray(shape.p1)) / 2.0, 1.0
+            )
+            assert np.all(boxes[k, 0] <= centre[:3]), (k, shape.link)
+            assert np.all(centre[:3] <= boxes[k, 1]), (k, shape.link)
+    wider = np.asarray(
+        model.part_boxes_on_path(path, collision_module.SWEPT_STEP_RAD, margin_m=0.05)
+    )
+    np.testing.assert_allclose(wider[:, 0], boxes[:, 0] - 0.04, atol=1e-12)
+    np.testing.assert_allclose(wider[:, 1], boxes[:, 1] + 0.04, atol=1e-12)
+    with pytest.raises(ValueError, match="margin_m"):
+        model.part_boxes_on_path(path, 0.01, margin_m=-1.0)
 
 
 def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:

@@ -960,6 +960,15 @@ class ArmModel:
     @property
     def self_link_pairs(self) -> list[tuple[int, int]]:
         """The self-collision frame pairs."""
+    def part_boxes_on_path(
+        self, waypoints: ArrayLike, max_step_rad: float, *, margin_m: float | None = None
+    ) -> NDArray[np.float64]:
+        """`(P, 2, 3)` for each primitive the (min, max) corners (world, m) of an axis-aligned
+        box holding it on every row of `interpolate_path(waypoints, max_step_rad)`, grown by
+        `margin_m` (None: 0): the box of its bounding capsule (axis and radius of a capsule or cylinder,
+        centre and half diagonal of a box) over the rows. Raises `NbvError` for a step <= 0 or
+        a negative or non-finite margin.
+        """
     def frames(self, q: ArrayLike) -> NDArray[np.float64]:
         """``(9, 4, 4)`` world poses of the frames at joints ``q`` (rad)."""
     def world_from_camera(self, q: ArrayLike) -> NDArray[np.float64]:

@@ -326,6 +326,36 @@ impl ArmModel {
         &self.link_pairs
     }
 
+    /// For each primitive, the `(min, max)` corners (world, m) of an axis-aligned box that holds
+    /// it on every row of `interpolate(waypoints, max_step_rad)`, grown by `margin_m`: the box
+    /// of its bounding capsule (the axis and radius of a capsule or cylinder, the centre and
+    /// half diagonal of a box) over the rows. Empty waypoints give empty boxes (min > max).
+    ///
+    /// # Errors
+    /// As [`interpolate`]; [`NbvError::InvalidArgument`] naming `margin_m` (not finite, < 0).
+    pub fn part_boxes_on_path(
+        &self,
+        waypoints: &[[f64; N_JOINTS]],
+        max_step_rad: f64,
+        margin_m: f64,
+    ) -> Result<Vec<([f64; 3], [f64; 3])>> {
+        check_size("margin_m", margin_m, true)?;
+        let mut boxes = vec![([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]); self.parts.len()];
+        for q in interpolate(waypoints, max_step_rad)? {
+            let poses = self.poses(&q);
+            for ((lo, hi), (part, (a, b))) in
+                boxes.iter_mut().zip(self.parts.iter().zip(&poses.axes))
+            {
+                let grow = part.axis_radius + margin_m;
+                for axis in 0..3 {
+                    lo[axis] = lo[axis].min(a[axis].min(b[axis]) - grow);
+                    hi[axis] = hi[axis].max(a[axis].max(b[axis]) + grow);
+                }
+            }
+        }
+        Ok(boxes)
+    }
+
     /// World poses of every primitive (and of the frames) at joints `q`.
     fn poses(&self, q: &[f64; N_JOINTS]) -> Poses {
         let frames = self.kin.frames(q);
@@ -1482,6 +1512,37 @@ mod tests {
         }
         assert!(union.len() > 20, "{}", union.len());
         assert_eq!(path, union.into_iter().collect::<Vec<_>>());
+    }
+
+    /// Every primitive stays inside its path box on every row (a voxel at a box corner just
+    /// outside is never touched, one inside the axis is), and the boxes are tight to the margin.
+    #[test]
+    fn part_boxes_hold_the_primitives_on_every_row() {
+        let c = checker(&WorldSpec::default());
+        let ends = [HOME, [0.4, -1.2, 1.0, -1.5, -1.2, 0.3]];
+        let step = 0.02;
+        let boxes = c.arm().part_boxes_on_path(&ends, step, 0.0).unwrap();
+        assert_eq!(boxes.len(), c.arm().parts.len());
+        for q in interpolate(&ends, step).unwrap() {
+            let poses = c.arm().poses(&q);
+            for (i, part) in c.arm().parts.iter().enumerate() {
+                let aabb = part.prim.shape().compute_aabb(&poses.parts[i]);
+                let (lo, hi) = boxes[i];
+                for axis in 0..3 {
+                    assert!(aabb.mins[axis] >= lo[axis] - 1e-12, "part {i} axis {axis}");
+                    assert!(aabb.maxs[axis] <= hi[axis] + 1e-12, "part {i} axis {axis}");
+                }
+            }
+        }
+        let grown = c.arm().part_boxes_on_path(&ends, step, 0.01).unwrap();
+        for (b, g) in boxes.iter().zip(&grown) {
+            for axis in 0..3 {
+                assert!((b.0[axis] - g.0[axis] - 0.01).abs() < 1e-12);
+                assert!((g.1[axis] - b.1[axis] - 0.01).abs() < 1e-12);
+            }
+        }
+        assert!(c.arm().part_boxes_on_path(&ends, step, -0.1).is_err());
+        assert!(c.arm().part_boxes_on_path(&ends, 0.0, 0.0).is_err());
     }
 
     #[test]

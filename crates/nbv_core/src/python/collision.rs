@@ -193,6 +193,30 @@ impl ArmModel {
         self.inner.self_link_pairs().to_vec()
     }
 
+    /// `(P, 2, 3)` for each primitive the (min, max) corners of a box holding it on every row
+    /// of `interpolate_path(waypoints, max_step_rad)`, grown by `margin_m`.
+    #[pyo3(signature = (waypoints, max_step_rad, *, margin_m = None))]
+    fn part_boxes_on_path<'py>(
+        &self,
+        py: Python<'py>,
+        waypoints: &Bound<'py, PyAny>,
+        max_step_rad: &Bound<'py, PyAny>,
+        margin_m: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let rows = joint_rows(waypoints, "waypoints")?;
+        let step = arrays::scalar(max_step_rad, "max_step_rad")?;
+        let margin = margin_m.map_or(Ok(0.0), |m| arrays::scalar(m, "margin_m"))?;
+        let boxes = detach(py, || self.inner.part_boxes_on_path(&rows, step, margin))?;
+        let out = Array3::from_shape_fn((boxes.len(), 2, 3), |(p, k, a)| {
+            if k == 0 {
+                boxes[p].0[a]
+            } else {
+                boxes[p].1[a]
+            }
+        });
+        Ok(out.into_pyarray(py))
+    }
+
     /// `(9, 4, 4)` world poses of the frames at joints `q` (order of `ARM_FRAME_NAMES`).
     fn frames<'py>(
         &self,

@@ -46,12 +46,10 @@ from numpy.typing import ArrayLike, NDArray
 from applenbv import _core
 from applenbv.world.robot.kinematics import (
     ALLOWED_SELF_PAIRS,
-    N_JOINTS,
     NEVER_SELF_PAIRS,
     FloatArray,
     UR5e,
     check_point3,
-    dh_fixed,
 )
 
 __all__ = [
@@ -822,97 +820,17 @@ class _HashIndex:
         self._probe_in(hashes[order[~fits]], ids[order[~fits]])
 
 
-@dataclass(frozen=True, eq=False)
-class _ArmBounds:
-    """What bounds the arm's primitives: for each, its frame and a capsule that contains it
-    (segment ends in the frame, radius) as the core bounds them (the axis and radius of a
-    capsule or cylinder, the centre and half diagonal of a box); and the fixed transforms of
-    the kinematics."""
-
-    frame: NDArray[np.int64]
-    start: FloatArray
-    end: FloatArray
-    radius: FloatArray
-    world_from_base: FloatArray
-    tool0_from_camera: FloatArray
-
-    @classmethod
-    def of(cls, robot: UR5e) -> _ArmBounds:
-        """The bounds of ``robot``."""
-        names = list(robot.link_names)
-        frames, starts, ends, radii = [], [], [], []
-        for shape in robot.shapes:
-            p0 = np.asarray(shape.p0, dtype=np.float64)
-            p1 = np.asarray(shape.p1, dtype=np.float64)
-            if shape.kind == "box":
-                mid = (p0 + p1) / 2.0
-                half = (*shape.half_xy_m, float(np.linalg.norm(p1 - p0)) / 2.0)
-                p0, p1, radius = mid, mid, float(np.linalg.norm(half))
-            else:
-                radius = float(shape.radius)
-            frames.append(names.index(shape.link))
-            starts.append(p0)
-            ends.append(p1)
-            radii.append(radius)
-        return cls(
-            np.array(frames, dtype=np.int64),
-            np.array(starts, dtype=np.float64),
-            np.array(ends, dtype=np.float64),
-            np.array(radii, dtype=np.float64),
-            np.asarray(robot.world_from_base, dtype=np.float64).copy(),
-            np.asarray(robot.tool0_from_camera, dtype=np.float64).copy(),
-        )
-
-    def frames(self, rows: FloatArray) -> FloatArray:
-        """``(R, 9, 4, 4)`` world poses of the frames of :attr:`UR5e.link_names` at each row of
-        joints (base, the six links, tool0, camera), as :meth:`applenbv._core.ArmModel.frames`
-        computes them, for all rows at once."""
-        n = len(rows)
-        out = np.empty((n, N_JOINTS + 3, 4, 4), dtype=np.float64)
-        t = np.broadcast_to(self.world_from_base, (n, 4, 4))
-        out[:, 0] = t
-        rz = np.zeros((n, 4, 4), dtype=np.float64)
-        rz[:, 2, 2] = rz[:, 3, 3] = 1.0
-        for i in range(N_JOINTS):
-            c, s = np.cos(rows[:, i]), np.sin(rows[:, i])
-            rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1] = c, -s, s, c
-            t = t @ rz
-            out[:, i + 1] = t
-            t = t @ _DH_FIXED[i]
-        out[:, N_JOINTS + 1] = t
-        out[:, N_JOINTS + 2] = t @ self.tool0_from_camera
-        return out
-
-
-_DH_FIXED: tuple[FloatArray, ...] = tuple(dh_fixed(i) for i in range(N_JOINTS))
-
 #: Margin (m) added to the boxes of :func:`_path_part_boxes` (far above any rounding).
 _BOX_MARGIN_M = 0.01
-#: Largest difference (m) between :meth:`_ArmBounds.frames` and the core's frames at which
-#: the batch is used (checked on three rows of every path; else the core's frames are used).
-_FRAMES_TOLERANCE_M = 1e-9
 
 
-def _path_part_boxes(model: _core.ArmModel, bounds: _ArmBounds, path: FloatArray) -> FloatArray:
+def _path_part_boxes(model: _core.ArmModel, path: FloatArray) -> FloatArray:
     """``(P, 2, 3)`` for each arm primitive the (min, max) corners of a box that holds it on
     every row of ``interpolate_path(path, SWEPT_STEP_RAD)`` (the rows the swept filter checks),
-    grown by :data:`_BOX_MARGIN_M`."""
-    rows = _core.interpolate_path(path, SWEPT_STEP_RAD)
-    frames = bounds.frames(rows)
-    probe = sorted({0, len(rows) // 2, len(rows) - 1})
-    if any(
-        np.abs(frames[k] - np.asarray(model.frames(rows[k]))).max() > _FRAMES_TOLERANCE_M
-        for k in probe
-    ):
-        frames = np.stack([np.asarray(model.frames(row)) for row in rows])
-    poses = frames[:, bounds.frame]  # (R, P, 4, 4)
-    rotation, origin = poses[..., :3, :3], poses[..., :3, 3]
-    a = (rotation @ bounds.start[:, :, None])[..., 0] + origin
-    b = (rotation @ bounds.end[:, :, None])[..., 0] + origin
-    grow = (bounds.radius + _BOX_MARGIN_M)[:, None]
-    low = np.minimum(a.min(axis=0), b.min(axis=0)) - grow
-    high = np.maximum(a.max(axis=0), b.max(axis=0)) + grow
-    return np.stack([low, high], axis=1)
+    grown by :data:`_BOX_MARGIN_M` (the core's
+    :meth:`~applenbv._core.ArmModel.part_boxes_on_path`)."""
+    boxes = model.part_boxes_on_path(path, SWEPT_STEP_RAD, margin_m=_BOX_MARGIN_M)
+    return np.asarray(boxes, dtype=np.float64)
 
 
 class _SweptVoxels:
@@ -934,8 +852,6 @@ class _SweptVoxels:
     ----------
     model : applenbv._core.ArmModel
         The robot's model (:func:`arm_model`); the cache is only valid for it.
-    bounds : _ArmBounds
-        Its primitives' bounding capsules and kinematics (:meth:`_ArmBounds.of`).
     cube_m : float
         Edge of the voxel cubes (m).
     """
@@ -949,11 +865,9 @@ class _SweptVoxels:
     def __init__(
         self,
         model: _core.ArmModel,
-        bounds: _ArmBounds,
         cube_m: float,
     ) -> None:
         self.model = model
-        self.bounds = bounds
         self.cube_m = cube_m
         # the registered voxels by id, in buffers with room for more (``_n`` rows used)
         self._n = 0
@@ -1011,7 +925,7 @@ class _SweptVoxels:
     def _path_boxes(self, k: int) -> FloatArray:
         boxes = self._boxes[k]
         if boxes is None:
-            boxes = self._boxes[k] = _path_part_boxes(self.model, self.bounds, self._paths[k])
+            boxes = self._boxes[k] = _path_part_boxes(self.model, self._paths[k])
         return boxes
 
     def _near(self, ids: NDArray[np.int64], boxes: FloatArray) -> NDArray[np.int64]:
@@ -1064,7 +978,7 @@ class _SweptVoxels:
         boxes = (
             self._path_boxes(len(self._paths) - 1)
             if path is not None
-            else _path_part_boxes(self.model, self.bounds, np.asarray(q, dtype=np.float64)[None])
+            else _path_part_boxes(self.model, np.asarray(q, dtype=np.float64)[None])
         )
         late = self._sweep_few(self._near(self._pending, boxes), path, q)
         return np.concatenate([touched, late])
@@ -1167,7 +1081,7 @@ class SweptSpace:
         model = arm_model(robot)
         cache = self._voxels.get(cube_m)
         if cache is None or cache.model is not model:
-            cache = self._voxels[cube_m] = _SweptVoxels(model, _ArmBounds.of(robot), cube_m)
+            cache = self._voxels[cube_m] = _SweptVoxels(model, cube_m)
         points = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
         try:
             drop = cache.dropped(points, self._paths, q)
