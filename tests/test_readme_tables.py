@@ -165,6 +165,49 @@ def test_stop_entry_reads_one_sweep_per_subdirectory(tmp_path: Path) -> None:
     assert "3 trials, from `docs/results/stop/*/trials.csv`" in block
 
 
+def test_margins_table_counts_each_episodes_first_moves_by_the_margin_they_were_planned_with(
+    tmp_path: Path,
+) -> None:
+    """A margins entry renders from <directory>/views.csv: per planner the reached moves up to
+    the view count of each episode (failed attempts and the start scan left out), split by the
+    canopy margin each was planned with (largest first), with their true contacts."""
+    from applenbv.experiment.readme import TableEntry
+    from applenbv.experiment.tables import VIEW_COLUMNS, write_rows
+
+    def view(scene: str, index: int, margin: object, hits: int, **extra: object) -> dict[str, str]:
+        row: dict[str, object] = {
+            "planner": "nbv",
+            "scene": scene,
+            "leaf_density": 0.0,
+            "seed": 0,
+            "index": index,
+            "kind": "move",
+            "reached": 1,
+            "collisions": hits,
+            "planning_margin_m": margin,
+        }
+        row.update(extra)
+        return {c: format_value(row.get(c)) for c in VIEW_COLUMNS}
+
+    rows = [
+        view("a", 0, None, 0, kind="start"),
+        view("a", 1, 0.3, 1),
+        view("a", 2, 0.15, 0, reached=0),  # a failed attempt
+        view("a", 3, 0.15, 2),
+        view("a", 4, 0.3, 5),  # the third move: beyond views=2
+        view("b", 1, 0.15, 1),
+    ]
+    (tmp_path / "m").mkdir()
+    write_rows(tmp_path / "m" / "views.csv", rows, VIEW_COLUMNS)
+    entry = TableEntry("margins", ("applenbv experiment",), "m", "margins", 2, "d")
+    block = render_entry(entry, tmp_path)
+    assert (
+        "| planner | moves | planned at 0.30 m | their true contacts | planned at 0.15 m |" in block
+    )
+    assert "| `nbv` | 3 | 1 | 1 | 2 | 3 |" in block
+    assert "d. Moves from `docs/results/m/views.csv`" in block
+
+
 def test_replace_tables_rewrites_only_the_marked_blocks() -> None:
     """Text outside the markers is kept byte for byte; a marker without results or without its
     closing marker is an error that says so."""

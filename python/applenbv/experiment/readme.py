@@ -23,7 +23,11 @@ Table kinds
                    ``experiment.json`` names the rule): moves made (mean) and how many fewer
                    than the planner's own stop at the same budget, how the episodes stopped,
                    diameter MAE, signed diameter error, the 95 % diameter interval's coverage,
-                   absolute volume error, recall.
+                   absolute volume error, recall;
+    ``margins``    one row per planner, from ``views.csv``: the moves made up to ``views`` per
+                   episode, and for each unseen-canopy margin a move was planned with (largest
+                   first: the preferred margin, then the fallback) how many of them and the true
+                   contacts they had (:class:`~applenbv.planners.base.MotionSafetyConfig`).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from applenbv.experiment.stats import planner_order, summarize, value
-from applenbv.experiment.tables import TRIAL_COLUMNS, read_rows
+from applenbv.experiment.tables import TRIAL_COLUMNS, VIEW_COLUMNS, read_rows
 
 __all__ = [
     "STOP_RULE_COLUMN",
@@ -317,21 +321,66 @@ def stop_table(trials: Rows, views: int) -> str:
     return _markdown(header, out)
 
 
-#: Table kind -> renderer of ``trials.csv`` rows at a view count.
+def margins_table(views_rows: Rows, views: int) -> str:
+    """The ``margins`` table (see the module docstring) of ``views.csv`` rows."""
+    moves: dict[str, list[Mapping[str, str]]] = {}
+    for planner in planner_order(r["planner"] for r in views_rows):
+        episodes: dict[tuple[str, str, str], list[Mapping[str, str]]] = {}
+        for r in views_rows:
+            if r["planner"] == planner and r["kind"] == "move" and r["reached"] == "1":
+                episodes.setdefault((r["scene"], r["leaf_density"], r["seed"]), []).append(r)
+        moves[planner] = [
+            m
+            for rows in episodes.values()
+            for m in sorted(rows, key=lambda r: int(r["index"]))[:views]
+        ]
+    margins = sorted(
+        {
+            float(m["planning_margin_m"])
+            for ms in moves.values()
+            for m in ms
+            if m["planning_margin_m"]
+        },
+        reverse=True,
+    )
+    out = []
+    for planner, mine in moves.items():
+        row = [f"`{planner}`", str(len(mine))]
+        for margin in margins:
+            at = [
+                m
+                for m in mine
+                if m["planning_margin_m"] and float(m["planning_margin_m"]) == margin
+            ]
+            contacts = sum(int(m["collisions"]) for m in at)
+            row += [str(len(at)), str(contacts)]
+        out.append(row)
+    header = ["planner", "moves"]
+    for margin in margins:
+        header += [f"planned at {margin:.2f} m", "their true contacts"]
+    return _markdown(header, out)
+
+
+#: Table kind -> renderer of ``trials.csv`` rows (``views.csv`` rows for the kinds in
+#: :data:`VIEW_TABLES`) at a view count.
 RENDERERS: dict[str, Callable[[Rows, int], str]] = {
     "planners": planners_table,
     "densities": densities_table,
     "stop": stop_table,
+    "margins": margins_table,
 }
+#: Table kinds rendered from ``views.csv`` instead of ``trials.csv``.
+VIEW_TABLES = frozenset({"margins"})
 
 
 def entry_sources(entry: TableEntry, results: Path) -> list[Path]:
-    """The ``trials.csv`` files an entry reads: ``<directory>/trials.csv``, or for a ``stop``
-    entry every ``<directory>/*/trials.csv`` (one sweep per stop rule), sorted."""
+    """The files an entry reads: ``<directory>/trials.csv`` (``views.csv`` for a kind of
+    :data:`VIEW_TABLES`), or for a ``stop`` entry every ``<directory>/*/trials.csv`` (one
+    sweep per stop rule), sorted."""
     base = results / entry.directory
     if entry.table == "stop":
         return sorted(base.glob("*/trials.csv"))
-    return [base / "trials.csv"]
+    return [base / ("views.csv" if entry.table in VIEW_TABLES else "trials.csv")]
 
 
 def entry_trials(entry: TableEntry, results: Path) -> list[dict[str, str]]:
@@ -353,6 +402,9 @@ def entry_trials(entry: TableEntry, results: Path) -> list[dict[str, str]]:
         )
     rows: list[dict[str, str]] = []
     for path in sources:
+        if entry.table in VIEW_TABLES:
+            rows.extend(read_rows(path, VIEW_COLUMNS))
+            continue
         trials = read_rows(path, TRIAL_COLUMNS)
         if entry.table == "stop":
             manifest = path.parent / "experiment.json"
@@ -373,12 +425,15 @@ def render_entry(entry: TableEntry, results: Path) -> str:
     """
     trials = entry_trials(entry, results)
     table = RENDERERS[entry.table](trials, entry.views)
-    n = len(_ok_at(trials, entry.views))
+    file = "views.csv" if entry.table in VIEW_TABLES else "trials.csv"
     shown = f"{RESULTS.as_posix()}/{entry.directory}/" + (
-        "*/trials.csv" if entry.table == "stop" else "trials.csv"
+        "*/trials.csv" if entry.table == "stop" else file
+    )
+    counted = (
+        "Moves" if entry.table in VIEW_TABLES else f"{len(_ok_at(trials, entry.views))} trials,"
     )
     source = (
-        f"{entry.description}. {n} trials, from `{shown}`; the commands are "
+        f"{entry.description}. {counted} from `{shown}`; the commands are "
         f"`[{entry.name}]` in `{RESULTS.as_posix()}/runs.toml` (`make results`)."
     )
     return f"{table}\n\n{source}\n"
