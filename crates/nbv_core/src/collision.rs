@@ -1421,6 +1421,20 @@ mod tests {
         }
     }
 
+    /// `n` points drawn uniformly from the box around the arm at home.
+    fn random_cloud(rng: &mut rand_chacha::ChaCha8Rng, n: usize) -> Vec<Point3<f64>> {
+        use rand::Rng;
+        (0..n)
+            .map(|_| {
+                Point3::new(
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(-0.9..0.9),
+                    rng.gen_range(0.0..1.2),
+                )
+            })
+            .collect()
+    }
+
     /// The quick tests of a voxel's centre against the primitive's bounding capsule (in
     /// `part_hits`) only ever decide what parry's exact test would: over random configurations
     /// in a cloud of voxels around the arm, `is_valid` equals "no primitive intersects any
@@ -1429,15 +1443,7 @@ mod tests {
     fn voxel_quick_tests_agree_with_the_exact_test() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let cloud: Vec<Point3<f64>> = (0..300)
-            .map(|_| {
-                Point3::new(
-                    rng.gen_range(-0.9..0.9),
-                    rng.gen_range(-0.9..0.9),
-                    rng.gen_range(0.0..1.2),
-                )
-            })
-            .collect();
+        let cloud = random_cloud(&mut rng, 300);
         let c = checker(&WorldSpec {
             voxel_centers: &cloud,
             voxel_size_m: 0.02,
@@ -1481,17 +1487,9 @@ mod tests {
     /// touched obstacles of its rows.
     #[test]
     fn touched_on_a_path_is_the_union_over_its_rows() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let cloud: Vec<Point3<f64>> = (0..3000)
-            .map(|_| {
-                Point3::new(
-                    rng.gen_range(-0.9..0.9),
-                    rng.gen_range(-0.9..0.9),
-                    rng.gen_range(0.0..1.2),
-                )
-            })
-            .collect();
+        let cloud = random_cloud(&mut rng, 3000);
         let spheres = [(Point3::new(0.3, 0.2, 0.5), 0.05)];
         let c = checker(&WorldSpec {
             voxel_centers: &cloud,
