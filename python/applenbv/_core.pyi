@@ -965,9 +965,9 @@ class ArmModel:
     ) -> NDArray[np.float64]:
         """`(P, 2, 3)` for each primitive the (min, max) corners (world, m) of an axis-aligned
         box holding it on every row of `interpolate_path(waypoints, max_step_rad)`, grown by
-        `margin_m` (None: 0): the box of its bounding capsule (axis and radius of a capsule or cylinder,
-        centre and half diagonal of a box) over the rows. Raises `NbvError` for a step <= 0 or
-        a negative or non-finite margin.
+        `margin_m` (None: 0): the box of its bounding capsule (axis and radius of a capsule or
+        cylinder, centre and half diagonal of a box) over the rows. Raises `NbvError` for a
+        step <= 0 or a negative or non-finite margin.
         """
     def frames(self, q: ArrayLike) -> NDArray[np.float64]:
         """``(9, 4, 4)`` world poses of the frames at joints ``q`` (rad)."""
