@@ -155,8 +155,9 @@ class MotionSafetyConfig:
     preferred_planning_checks : int or None
         The same budget for the attempt with :attr:`preferred_canopy_margin_m`, default
         100 000: that world often holds no way at all, and a search that cannot succeed should
-        not cost what one that can (most successful searches on ``suite:orchard`` took under
-        25 000 checks, the longest 262 000). None: 5 s of wall time.
+        not cost what one that can (in 59 plans on ``suite:orchard`` scenes 1, 5 and 20 the
+        successful searches took 3 300-262 000 checks, most under 25 000, and the ones that
+        failed ran the 5 s limit at 269 000-404 000). None: 5 s of wall time.
     """
 
     unknown_is_obstacle: bool = True
