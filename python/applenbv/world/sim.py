@@ -59,6 +59,7 @@ from applenbv.world.robot.collision import (
     PerceivedWorld,
     true_contact_checker,
 )
+from applenbv.world.robot.motion import check_budget
 from applenbv.world.scene import Apple, Branch, Leaf, Scene
 from applenbv.world.textures import apple_texture_path, apple_uvs
 from applenbv.world.truth import scene_truth
@@ -512,12 +513,7 @@ class World:
             raise ValueError(f"world_from_camera must be a finite (3, 3) array, got {rot.shape}")
         if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0.0:
             raise ValueError("world_from_camera must be a rotation matrix (orthonormal, det +1)")
-        if planning_checks is not None and (
-            isinstance(planning_checks, bool)
-            or not isinstance(planning_checks, int)
-            or planning_checks <= 0
-        ):
-            raise ValueError(f"planning_checks must be None or an int > 0, got {planning_checks!r}")
+        check_budget(planning_checks, "planning_checks")
         target = np.eye(4)
         target[:3, :3] = rot
         target[:3, 3] = pos

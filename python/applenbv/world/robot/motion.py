@@ -120,6 +120,13 @@ def _straight_is_free(checker: CheckerLike, a: FloatArray, b: FloatArray, step: 
     )
 
 
+def check_budget(value: object, name: str) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is None or an int > 0 (a budget of
+    collision checks; bools are refused)."""
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value <= 0):
+        raise ValueError(f"{name} must be None or an int > 0, got {value!r}")
+
+
 def _validate(
     robot: UR5e,
     checker: CheckerLike,
@@ -190,10 +197,7 @@ def plan_motion(
     """
     t0 = time.perf_counter()
     a, b = _validate(robot, checker, q_from, q_to, (max_step_rad, timeout_s))
-    if max_checks is not None and (
-        isinstance(max_checks, bool) or not isinstance(max_checks, int) or max_checks <= 0
-    ):
-        raise ValueError(f"max_checks must be None or an int > 0, got {max_checks!r}")
+    check_budget(max_checks, "max_checks")
     checks0 = checker.n_checks
     budget = _Budget(checker, t0 + timeout_s, None if max_checks is None else checks0 + max_checks)
 
