@@ -148,16 +148,17 @@ class MotionSafetyConfig:
     planning_checks : int or None
         Budget of collision checks of a move's path search (RRTConnect and its re-checks,
         :func:`~applenbv.world.robot.motion.plan_motion`'s ``max_checks``) planned with
-        :attr:`canopy_margin_m`, default 400 000 (about 5 s, the limit before, on this
-        project's 2-core machine in the orchard's canopy world). A search then ends after the
-        same work on any machine: the episode's moves do not depend on the machine's load (a
-        wall-time limit alone made them). None: 5 s of wall time, the rule before.
+        :attr:`canopy_margin_m`, default 400 000 (chosen so that a failing search ends about
+        where the former 5 s limit ended it on this project's 2-core machine: a one-off
+        measurement, in issue 11's note of 2026-12-24, that no command in the repository
+        repeats). A search then ends after the same work on any machine: the episode's moves
+        do not depend on the machine's load (a wall-time limit alone made them). None: 5 s of
+        wall time, the rule before.
     preferred_planning_checks : int or None
         The same budget for the attempt with :attr:`preferred_canopy_margin_m`, default
-        100 000: that world often holds no way at all, and a search that cannot succeed should
-        not cost what one that can (in 59 plans on ``suite:orchard`` scenes 1, 5 and 20 the
-        successful searches took 3 300-262 000 checks, most under 25 000, and the ones that
-        failed ran the 5 s limit at 269 000-404 000). None: 5 s of wall time.
+        100 000, a quarter: that world often holds no way at all, and a search that cannot
+        succeed should not cost what one that can (the same one-off measurement: most
+        successful searches took far fewer checks). None: 5 s of wall time.
     """
 
     unknown_is_obstacle: bool = True

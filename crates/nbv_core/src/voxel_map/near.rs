@@ -73,26 +73,15 @@ impl VoxelMap {
             line.run_in_place(chunk, cap);
         }
         // y: within each x slab, stride nz
-        let mut buffer = Vec::new();
         for slab in grid.chunks_mut(ny * nz) {
             for z in 0..nz {
-                buffer.clear();
-                buffer.extend((0..ny).map(|y| slab[y * nz + z]));
-                line.run_in_place(&mut buffer, cap);
-                for (y, &v) in buffer.iter().enumerate() {
-                    slab[y * nz + z] = v;
-                }
+                line.run_strided(slab, z, nz, ny, cap);
             }
         }
         // x: stride ny * nz
         let plane = ny * nz;
         for j in 0..plane {
-            buffer.clear();
-            buffer.extend((0..nx).map(|x| grid[x * plane + j]));
-            line.run_in_place(&mut buffer, cap);
-            for (x, &v) in buffer.iter().enumerate() {
-                grid[x * plane + j] = v;
-            }
+            line.run_strided(&mut grid, j, plane, nx, cap);
         }
         let mut out = Vec::new();
         for (i, &d2) in grid.iter().enumerate() {
@@ -134,9 +123,22 @@ struct LineTransform {
     sites: Vec<usize>,
     bounds: Vec<f64>,
     out: Vec<i64>,
+    line: Vec<i64>,
 }
 
 impl LineTransform {
+    /// [`LineTransform::run_in_place`] on the `len` values `data[start + k * stride]`.
+    fn run_strided(&mut self, data: &mut [i64], start: usize, stride: usize, len: usize, cap: i64) {
+        let mut line = std::mem::take(&mut self.line);
+        line.clear();
+        line.extend((0..len).map(|k| data[start + k * stride]));
+        self.run_in_place(&mut line, cap);
+        for (k, &v) in line.iter().enumerate() {
+            data[start + k * stride] = v;
+        }
+        self.line = line;
+    }
+
     /// `f[q] <- min_p (q - p)² + f[p]`, in place; a line of `cap` only stays as it is.
     fn run_in_place(&mut self, f: &mut [i64], cap: i64) {
         if f.iter().all(|&v| v >= cap) {
