@@ -153,12 +153,12 @@ def _patch_map(size_m: float, patches: list[tuple[float, float, float]]) -> Voxe
 
 def _reference_canopy(vmap: VoxelMap, margin: float) -> np.ndarray:
     """The unseen canopy by scipy's Euclidean distance transform of the occupied cells over
-    their box grown by ``floor(margin / size + 1e-9)`` cells (the rule before the core had it)."""
+    a box grown by more than the margin (the rule before the core had it)."""
     keys = np.asarray(vmap.occupied_keys(), dtype=np.int64).reshape(-1, 3)
     if len(keys) == 0:
         return np.zeros((0, 3))
     size = float(vmap.voxel_size_m)
-    grow = int(np.floor(margin / size + 1e-9))
+    grow = int(np.ceil(margin / size)) + 1  # a box certainly large enough
     lo = keys.min(axis=0) - grow
     dims = tuple(int(d) for d in keys.max(axis=0) + grow - lo + 1)
     empty = np.ones(dims, dtype=np.bool_)
@@ -173,7 +173,7 @@ def test_the_cores_unseen_canopy_is_the_distance_transforms_map_after_map() -> N
     """On maps whose occupied voxels come, go, spread far out, vanish and change size, the
     core's cells (VoxelMap.unknown_near_occupied) are those of scipy's distance transform of
     the whole grown box, bit for bit, for margins on and just off whole voxel counts and for
-    the preferred 0.30 m margin; UnseenCanopy's k-d tree agrees on every one of them."""
+    the preferred 0.30 m margin; UnseenCanopy's point query agrees on every one of them."""
     sequence = [
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5)]),
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5), (0.55, 0.12, 0.5)]),
@@ -404,3 +404,113 @@ def test_bad_voxel_centres_raise_as_before_and_the_filter_recovers(client: int) 
     drop = touched_voxels(robot, block, VOXEL_M + 2 * 0.001, swept_space(robot).paths)
     assert np.count_nonzero(drop) > 0
     np.testing.assert_array_equal(checker.voxel_centers, block[~drop])
+
+
+class _Ball:
+    """A fitted apple for the core planner: centre, radius, no inliers."""
+
+    def __init__(self, center: np.ndarray, radius: float) -> None:
+        self.center = center
+        self.radius = radius
+        self.inlier_indices = np.zeros(0, dtype=np.int64)
+
+
+def _apples_seen_narrowly() -> tuple[VoxelMap, np.ndarray, list[_Ball]]:
+    """Three 4 cm apples seen through a narrow 20 degree view from the start pose, so that most
+    bin views stand in never-observed space near what was seen."""
+    centres = np.array([[0.75, -0.06, 0.75], [0.78, 0.07, 0.72], [0.72, 0.0, 0.86]])
+    origin = np.array([0.3, 0.0, 0.75])
+    half = math.radians(10.0)
+    a, b = np.meshgrid(np.linspace(-half, half, 120), np.linspace(-half, half, 120))
+    d = np.stack([np.ones_like(a), np.tan(a), np.tan(b)], axis=-1).reshape(-1, 3)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = np.full(len(d), np.inf)
+    for c in centres:
+        oc = origin - c
+        proj = d @ oc
+        disc = proj * proj - (oc @ oc - 0.04**2)
+        hit = -proj - np.sqrt(np.maximum(disc, 0.0))
+        t = np.where((disc > 0) & (hit > 0) & (hit < t), hit, t)
+    vmap = VoxelMap(VOXEL_M)
+    vmap.insert_scan(origin + d[np.isfinite(t)] * t[np.isfinite(t), None], origin)
+    points = np.asarray(vmap.occupied_point_means())
+    return vmap, points, [_Ball(c, 0.04) for c in centres]
+
+
+@pytest.mark.parametrize("strategy", ["bins", "random"])
+@pytest.mark.parametrize("margin", [0.15, 0.25])
+def test_the_cores_canopy_refusal_is_marking_visited_and_selecting_again(
+    strategy: str, margin: float
+) -> None:
+    """With ``canopy_margin_m`` the "bins" and "random" strategies return, call after call, the
+    views a planner without it returns when each view in the unseen canopy is marked visited
+    and the selection repeated (the rule that lived in Python before): the same views, the same
+    draws, and the refused views are the ones that loop refused."""
+    vmap, points, spheres = _apples_seen_narrowly()
+    canopy = UnseenCanopy(vmap, margin)
+    # close views (a 12 cm standoff) so that many stand in never-observed space near the apples
+    core = _core.NbvPlanner(strategy, seed=3, standoff_m=0.12, canopy_margin_m=margin)
+    reference = _core.NbvPlanner(strategy, seed=3, standoff_m=0.12)
+    refused_total = 0
+    for _ in range(30):
+        view = core.next_view(vmap, points, spheres)
+        expected = reference.next_view(vmap, points, spheres)
+        refused = []
+        for _ in range(_core.MAX_CANOPY_REJECTIONS):
+            if expected is None or not canopy.holds_view(
+                expected.position, expected.world_from_camera
+            ):
+                break
+            refused.append(expected)
+            reference.mark_visited(expected)
+            expected = reference.next_view(vmap, points, spheres)
+        got = core.last_canopy_rejections
+        assert [(v.apple, v.bin) for v in got] == [(v.apple, v.bin) for v in refused]
+        refused_total += len(got)
+        if expected is None:
+            assert view is None
+            break
+        assert view is not None
+        assert (view.apple, view.bin) == (expected.apple, expected.bin)
+        np.testing.assert_array_equal(view.position, expected.position)
+    assert refused_total > 0, "the scene must put some views in the unseen canopy"
+
+
+def test_gain_takes_the_best_candidate_outside_the_unseen_canopy() -> None:
+    """ "gain" with ``canopy_margin_m`` returns the candidate of largest gain whose camera and
+    wrist are clear of the unseen canopy, after refusing exactly the better ones that are not,
+    in order of gain; without a map's canopy (margin None) it returns the best of all."""
+    vmap, points, spheres = _apples_seen_narrowly()
+    margin = 0.2
+    settings: dict[str, object] = {
+        "rays": (16, 12),
+        "roi_views_per_apple": 8,
+        "roi_radius_range_m": (0.1, 0.15),
+        "frontier_views": 0,
+        "standoff_m": 0.12,
+        "seed": 2,
+    }
+    planner = _core.NbvPlanner("gain", canopy_margin_m=margin, **settings)  # type: ignore[arg-type]
+    free = _core.NbvPlanner("gain", **settings)  # type: ignore[arg-type]
+    canopy = UnseenCanopy(vmap, margin)
+    view = planner.next_view(vmap, points, spheres)
+    best = free.next_view(vmap, points, spheres)
+    assert view is not None
+    assert best is not None
+    candidates = planner.last_candidates.views
+    gains = np.array([c.gain for c in candidates])
+    order = sorted(range(len(candidates)), key=lambda i: -gains[i])  # stable: ties in order
+    assert gains[order[0]] == best.gain
+    refused = []
+    for i in order:
+        c = candidates[i]
+        if not canopy.holds_view(c.position, c.world_from_camera):
+            np.testing.assert_array_equal(view.position, c.position)
+            break
+        refused.append(c)
+    assert len(refused) > 0, "the scene must put the best views in the unseen canopy"
+    got = planner.last_canopy_rejections
+    assert [tuple(v.position) for v in got] == [tuple(v.position) for v in refused]
+    assert not canopy.holds_view(view.position, view.world_from_camera)
+    with pytest.raises(_core.NbvError, match="canopy_margin_m"):
+        _core.NbvPlanner("gain", canopy_margin_m=-0.1)

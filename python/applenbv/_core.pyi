@@ -15,10 +15,12 @@ __all__ = [
     "FRONT_BINS",
     "LABEL_APPLE",
     "LABEL_OTHER",
+    "MAX_CANOPY_REJECTIONS",
     "N_CLASSES",
     "STANDOFF_RANGE_M",
     "STRATEGIES",
     "UR5E_SHOULDER_HEIGHT_M",
+    "WRIST_OFFSETS_M",
     "ArmCollisionChecker",
     "ArmModel",
     "Candidates",
@@ -58,6 +60,14 @@ DEFAULT_REACH_M: float
 
 DEFAULT_MIN_Z_M: float
 """Default lowest camera height, 0.2 m."""
+
+MAX_CANOPY_REJECTIONS: int
+"""Views in the unseen canopy one `NbvPlanner.next_view` skips at most (with
+`canopy_margin_m`) before it returns the next one unchecked, 64."""
+
+WRIST_OFFSETS_M: tuple[float, float]
+"""Distances behind the camera, on its optical axis, of the points the canopy test of a view
+checks besides the camera (about the UR5e's wrist 3 and wrist 2), (0.06, 0.12) m."""
 
 STANDOFF_RANGE_M: tuple[float, float]
 """Accepted `standoff_m` values (inclusive), (0.01, 10.0) m."""
@@ -334,6 +344,14 @@ class NbvPlanner:
         A bin counts as seen once it holds this fraction, in (0, 1], of a fully observed bin's
         voxel means (above), instead of `min_points_per_bin` points; `next_view` then needs the
         map (default None).
+    canopy_margin_m : float or None
+        When set (m, >= 0), `next_view` does not return a view whose camera, or a point
+        `WRIST_OFFSETS_M` behind it on its optical axis, lies in the map's unseen canopy (a
+        never-observed cell within this margin of an occupied voxel,
+        `VoxelMap.unknown_near_occupied_at`): it marks the view visited and takes the
+        strategy's next choice ("bins": the next candidate in order; "random": a new draw from
+        the rest; "gain": the next largest gain), at most `MAX_CANOPY_REJECTIONS` times per
+        call (`last_canopy_rejections`). Without a map nothing is refused (default None).
 
     Raises
     ------
@@ -378,6 +396,7 @@ class NbvPlanner:
         max_grid_cells: int = 134217728,
         exploration_ray_stride: int = 4,
         min_bin_fill: float | None = None,
+        canopy_margin_m: float | None = None,
     ) -> NbvPlanner: ...
     def next_view(
         self, voxel_map: VoxelMap | None, points: npt.ArrayLike, spheres: Sequence[Any]
@@ -469,6 +488,10 @@ class NbvPlanner:
     @property
     def last_selection_ms(self) -> float:
         """Wall time of the last `next_view` in milliseconds (measured in Rust)."""
+    @property
+    def last_canopy_rejections(self) -> list[View]:
+        """The views the last `next_view` skipped in the unseen canopy, in the order met (each
+        marked visited)."""
     @property
     def last_gain_stages_ms(self) -> dict[str, float] | None:
         """Where the last "gain" selection's time went ({"grid_ms", "score_ms"}), else None."""
@@ -843,9 +866,19 @@ class VoxelMap:
 
         A cell at squared key distance ``d2`` from the nearest occupied voxel's key (any class)
         is within when ``sqrt(d2) * voxel_size_m <= margin_m + 1e-9``; the cells searched are
-        the occupied voxels' bounding box grown by ``floor(margin_m / voxel_size_m + 1e-9)``
-        cells (an exact distance transform over it). Raises `NbvError` for a negative or
-        non-finite `margin_m`, or a grown box of more than ``2**26`` cells.
+        the occupied voxels' bounding box grown by the largest whole number of cells ``n`` with
+        ``n * voxel_size_m <= margin_m + 1e-9`` (an exact distance transform over it). Raises
+        `NbvError` for a negative or non-finite `margin_m`, or a grown box of more than
+        ``2**26`` cells.
+        """
+    def unknown_near_occupied_at(
+        self, points_in_world: ArrayLike, margin_m: float
+    ) -> NDArray[np.bool_]:
+        """(N,) whether the cell of each point (N, 3) is one of
+        ``unknown_near_occupied(margin_m)``'s (the same test; False for a non-finite or
+        out-of-range point). For a few points: each never-observed cell searches the ball of
+        keys within the margin, with no transform of the whole box. Raises `NbvError` for a
+        negative or non-finite `margin_m`.
         """
     def frontier_keys(
         self, *, box_min_m: ArrayLike | None = None, box_max_m: ArrayLike | None = None

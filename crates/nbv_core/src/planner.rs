@@ -182,6 +182,14 @@ pub use crate::views::MAX_COORDINATE_M;
 /// frontier view (module docs, §4).
 pub const FRONTIER_DRAWS_PER_VIEW: usize = 4000;
 
+/// Views in the unseen canopy one selection skips at most before it returns the next one
+/// unchecked (module docs, §6).
+pub const MAX_CANOPY_REJECTIONS: usize = 64;
+
+/// Distances (metres) behind the camera, along its optical axis, of the points a view's canopy
+/// test checks besides the camera: about where the `UR5e`'s wrist 3 and wrist 2 stand behind it.
+pub const WRIST_OFFSETS_M: [f64; 2] = [0.06, 0.12];
+
 /// How the planner scores its candidates (module docs, §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Strategy {
@@ -394,6 +402,9 @@ pub struct PlannerConfig {
     pub min_bin_fill: Option<f64>,
     /// How candidates are scored.
     pub strategy: Strategy,
+    /// When set, a view whose camera or wrist lies in the map's unseen canopy of this margin
+    /// (metres, >= 0) is not returned (module docs, §6).
+    pub canopy_margin_m: Option<f64>,
     /// Seed of every random choice (`random` draws, `gain` candidates).
     pub seed: u64,
     /// The camera of the gain model.
@@ -426,6 +437,7 @@ impl PlannerConfig {
             min_points_per_bin,
             min_bin_fill: None,
             strategy: Strategy::Bins,
+            canopy_margin_m: None,
             seed: 0,
             camera: CameraModel::default(),
             gain: GainModel::default(),
@@ -468,6 +480,9 @@ impl PlannerConfig {
                     format!("must be in (0, 1] or None, got {f}"),
                 ));
             }
+        }
+        if let Some(m) = self.canopy_margin_m {
+            non_negative("canopy_margin_m", m)?;
         }
         let c = &self.camera;
         if !(c.hfov_rad > 0.0 && c.hfov_rad < std::f64::consts::PI) {
@@ -613,6 +628,7 @@ pub struct NbvPlanner {
     last_blocked: Vec<(usize, usize)>,
     last_assignment: Vec<usize>,
     last_candidates: Vec<View>,
+    last_rejected: Vec<View>,
     last_selection_ms: f64,
     last_stages: Option<GainStages>,
 }
@@ -621,6 +637,8 @@ pub struct NbvPlanner {
 struct Outcome {
     view: Option<View>,
     blocked: Vec<(usize, usize)>,
+    /// Views skipped because they lie in the unseen canopy (§6), in the order met.
+    rejected: Vec<View>,
     candidates: Vec<View>,
     rng: ChaCha8Rng,
     stages: Option<GainStages>,
@@ -671,6 +689,7 @@ impl NbvPlanner {
             last_blocked: Vec::new(),
             last_assignment: Vec::new(),
             last_candidates: Vec::new(),
+            last_rejected: Vec::new(),
             last_selection_ms: 0.0,
             last_stages: None,
         })
@@ -760,17 +779,18 @@ impl NbvPlanner {
                 apples.push(entry);
             }
         }
-        let outcome =
-            match (self.config.strategy, map) {
-                (Strategy::Bins, _) => self.select_bins(&apples, &assignment, voxel_size_m)?,
-                (Strategy::Random, _) => self.select_random(&apples, &assignment, voxel_size_m)?,
-                (Strategy::Gain, Some(map)) => self.select_gain(map, &apples, &assignment)?,
-                (Strategy::Gain, None) => return Err(NbvError::invalid(
+        let outcome = match (self.config.strategy, map) {
+            (Strategy::Bins, _) => self.select_bins(map, &apples, &assignment, voxel_size_m)?,
+            (Strategy::Random, _) => self.select_random(map, &apples, &assignment, voxel_size_m)?,
+            (Strategy::Gain, Some(map)) => self.select_gain(map, &apples, &assignment)?,
+            (Strategy::Gain, None) => {
+                return Err(NbvError::invalid(
                     "voxel_map",
                     "is required by the \"gain\" strategy (the map the rays are cast through), \
                      got None",
-                )),
-            };
+                ))
+            }
+        };
         // Commit.
         self.apples = apples;
         self.last_assignment = assignment;
@@ -778,10 +798,40 @@ impl NbvPlanner {
         self.last_candidates = outcome.candidates;
         self.rng = outcome.rng;
         self.last_stages = outcome.stages;
+        for view in &outcome.rejected {
+            self.visit(view);
+        }
+        self.last_rejected = outcome.rejected;
         if let Some(view) = &outcome.view {
             self.visit(view);
         }
         Ok(outcome.view)
+    }
+
+    /// Whether `view` is refused by the canopy rule (§6): a margin is set, a map is given, fewer
+    /// than [`MAX_CANOPY_REJECTIONS`] views were refused in this call, and the camera or a
+    /// point [`WRIST_OFFSETS_M`] behind it on its optical axis is in the unseen canopy.
+    fn refused(
+        &self,
+        map: Option<&dyn OccupancySource>,
+        view: &View,
+        rejected: &[View],
+    ) -> Result<bool> {
+        let (Some(margin), Some(map)) = (self.config.canopy_margin_m, map) else {
+            return Ok(false);
+        };
+        if rejected.len() >= MAX_CANOPY_REJECTIONS {
+            return Ok(false);
+        }
+        let axis = view.world_from_camera.matrix().column(2).into_owned();
+        let mut points = vec![<[f64; 3]>::from(view.position.coords)];
+        for d in WRIST_OFFSETS_M {
+            points.push((view.position - axis * d).coords.into());
+        }
+        Ok(map
+            .unknown_near_occupied_at(&points, margin)?
+            .into_iter()
+            .any(|inside| inside))
     }
 
     fn visit(&mut self, view: &View) {
@@ -804,6 +854,7 @@ impl NbvPlanner {
     /// `bins` (module docs, §3).
     fn select_bins(
         &self,
+        map: Option<&dyn OccupancySource>,
         apples: &[Apple],
         assignment: &[usize],
         voxel_size_m: Option<f64>,
@@ -828,6 +879,7 @@ impl NbvPlanner {
             .filter_map(|v| v.as_ref().ok().copied())
             .collect();
         let mut blocked = Vec::new();
+        let mut rejected = Vec::new();
         let mut chosen = None;
         for (&(_, id, bin), view) in keys.iter().zip(views) {
             let view = view?;
@@ -837,15 +889,19 @@ impl NbvPlanner {
             let frame =
                 BinFrame::new(apple.center.coords.into(), self.config.view.toward_in_world)?;
             let surface = apple.center + frame.direction(bin)?.into_inner() * apple.radius;
-            if line_of_sight_clear(apples, assignment, id, &view.position, &surface) {
+            if !line_of_sight_clear(apples, assignment, id, &view.position, &surface) {
+                blocked.push((id, bin));
+            } else if self.refused(map, &view, &rejected)? {
+                rejected.push(view);
+            } else {
                 chosen = Some(view);
                 break;
             }
-            blocked.push((id, bin));
         }
         Ok(Outcome {
             view: chosen,
             blocked,
+            rejected,
             candidates,
             rng: self.rng.clone(),
             stages: None,
@@ -879,6 +935,7 @@ impl NbvPlanner {
     /// `random` (module docs, §3).
     fn select_random(
         &self,
+        map: Option<&dyn OccupancySource>,
         apples: &[Apple],
         assignment: &[usize],
         voxel_size_m: Option<f64>,
@@ -888,20 +945,35 @@ impl NbvPlanner {
                 .get(id)
                 .is_some_and(|a| a.counts[bin] < self.full_bin_count(a.radius, voxel_size_m))
         });
+        let mut keys = keys;
         let mut rng = self.rng.clone();
-        let p = 1.0 / keys.len().max(1) as f64;
-        let candidates = keys
-            .iter()
-            .map(|&(id, bin)| self.bin_view(apples, id, bin, p))
-            .collect::<Result<Vec<_>>>()?;
-        let view = if candidates.is_empty() {
-            None
-        } else {
-            candidates.get(rng.gen_range(0..candidates.len())).copied()
+        let mut rejected = Vec::new();
+        // A refused draw leaves the bins, and the next is drawn from the rest with the same
+        // generator: what drawing again after marking it visited would draw.
+        let (view, candidates) = loop {
+            let p = 1.0 / keys.len().max(1) as f64;
+            let candidates = keys
+                .iter()
+                .map(|&(id, bin)| self.bin_view(apples, id, bin, p))
+                .collect::<Result<Vec<_>>>()?;
+            if candidates.is_empty() {
+                break (None, candidates);
+            }
+            let i = rng.gen_range(0..candidates.len());
+            let Some(&view) = candidates.get(i) else {
+                break (None, candidates);
+            };
+            if self.refused(map, &view, &rejected)? {
+                rejected.push(view);
+                keys.remove(i);
+                continue;
+            }
+            break (Some(view), candidates);
         };
         Ok(Outcome {
             view,
             blocked: Vec::new(),
+            rejected,
             candidates,
             rng,
             stages: None,
@@ -982,18 +1054,28 @@ impl NbvPlanner {
             view.gain = Some(gain);
             view.score = Some(gain);
         }
-        let mut best: Option<usize> = None;
-        for (i, &gain) in gains.iter().enumerate() {
-            if best.is_none_or(|b| gain > gains[b]) {
-                best = Some(i);
+        // Largest gain first, ties in candidate order (a stable sort).
+        let mut order: Vec<usize> = (0..gains.len())
+            .filter(|&i| gains[i] >= g.min_gain)
+            .collect();
+        order.sort_by(|&a, &b| gains[b].total_cmp(&gains[a]));
+        let mut rejected = Vec::new();
+        let mut view = None;
+        for i in order {
+            let Some(&candidate) = views.get(i) else {
+                continue;
+            };
+            if self.refused(Some(map), &candidate, &rejected)? {
+                rejected.push(candidate);
+            } else {
+                view = Some(candidate);
+                break;
             }
         }
-        let view = best
-            .filter(|&b| gains[b] >= g.min_gain)
-            .and_then(|b| views.get(b).copied());
         Ok(Outcome {
             view,
             blocked: Vec::new(),
+            rejected,
             candidates: views,
             rng,
             stages: Some(GainStages { grid_ms, score_ms }),
@@ -1210,6 +1292,12 @@ impl NbvPlanner {
         &self.last_candidates
     }
 
+    /// The views the last call skipped because they lie in the unseen canopy (module docs,
+    /// §6), in the order met; each is marked visited.
+    pub fn last_canopy_rejections(&self) -> &[View] {
+        &self.last_rejected
+    }
+
     /// The apple id of each sphere of the last [`NbvPlanner::next_view`] call.
     pub fn last_assignment(&self) -> &[usize] {
         &self.last_assignment
@@ -1271,6 +1359,7 @@ impl NbvPlanner {
         self.last_blocked.clear();
         self.last_assignment.clear();
         self.last_candidates.clear();
+        self.last_rejected.clear();
         self.last_selection_ms = 0.0;
         self.last_stages = None;
         self.rng = ChaCha8Rng::seed_from_u64(self.config.seed);

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from applenbv._core import Candidates, NbvPlanner, View
+from applenbv._core import MAX_CANOPY_REJECTIONS, Candidates, NbvPlanner, View
 from applenbv.planners.base import (
     MotionSafetyConfig,
     PlannerContext,
@@ -21,13 +21,8 @@ from applenbv.planners.base import (
     ViewRequest,
     request_from_view,
 )
-from applenbv.planners.safety import UnseenCanopy
 
 __all__ = ["MAX_CANOPY_REJECTIONS", "CoreStrategyPlanner", "core_settings"]
-
-#: Views in never-observed canopy space one :meth:`CoreStrategyPlanner.next_view` skips at most
-#: before it returns the next one anyway (the arm's motion planning then refuses it or not).
-MAX_CANOPY_REJECTIONS = 64
 
 
 def core_settings(
@@ -68,10 +63,12 @@ class CoreStrategyPlanner:
         Every other keyword of :class:`applenbv.NbvPlanner` (see :func:`core_settings`).
     safety : MotionSafetyConfig, optional
         With unknown space an obstacle (:attr:`MotionSafetyConfig.unknown_is_obstacle`), a view
-        whose camera or wrist lies in the unseen canopy
-        (:meth:`~applenbv.planners.safety.UnseenCanopy.holds_view`) is not offered: the core marks
-        it visited and selects again, at most :data:`MAX_CANOPY_REJECTIONS` times per call.
-        Default: no such filter.
+        whose camera or wrist lies in the unseen canopy of
+        :attr:`MotionSafetyConfig.canopy_margin_m` is not offered: the core
+        (:class:`applenbv.NbvPlanner`'s ``canopy_margin_m``) marks it visited and takes the
+        strategy's next choice, at most :data:`MAX_CANOPY_REJECTIONS` times per call (the same
+        test as :meth:`~applenbv.planners.safety.UnseenCanopy.holds_view`). Default: no such
+        filter.
 
     Raises
     ------
@@ -87,9 +84,13 @@ class CoreStrategyPlanner:
         safety: MotionSafetyConfig | None = None,
     ) -> None:
         self.name = name
-        self._core = NbvPlanner(strategy, **settings)  # type: ignore[arg-type]
+        margin = None if safety is None else safety.unknown_margin_m
+        self._core = NbvPlanner(  # type: ignore[misc]
+            strategy,
+            **settings,  # type: ignore[arg-type]
+            canopy_margin_m=margin,
+        )
         self._issued: dict[int, tuple[ViewRequest, View]] = {}
-        self._canopy_margin_m = None if safety is None else safety.unknown_margin_m
         self.n_canopy_rejections = 0
         """Views skipped so far because their camera or wrist was in unseen canopy space."""
 
@@ -116,17 +117,8 @@ class CoreStrategyPlanner:
         strategy takes what that scan's rays crossed without a return as empty.
         """
         self._core.add_scan_pose(state.camera_position, state.camera_world_from_camera)
-        spheres = list(state.spheres)
-        view = self._core.next_view(state.voxel_map, state.points, spheres)
-        margin, voxel_map = self._canopy_margin_m, state.voxel_map
-        if margin is not None and voxel_map is not None:
-            canopy = UnseenCanopy(voxel_map, margin)
-            for _ in range(MAX_CANOPY_REJECTIONS):
-                if view is None or not canopy.holds_view(view.position, view.world_from_camera):
-                    break
-                self._core.mark_visited(view)
-                self.n_canopy_rejections += 1
-                view = self._core.next_view(voxel_map, state.points, spheres)
+        view = self._core.next_view(state.voxel_map, state.points, list(state.spheres))
+        self.n_canopy_rejections += len(self._core.last_canopy_rejections)
         if view is None:
             return None
         request = request_from_view(view)

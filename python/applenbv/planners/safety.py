@@ -21,9 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
-from applenbv._core import VoxelMap
+from applenbv._core import WRIST_OFFSETS_M, VoxelMap
 from applenbv.geometry import FloatArray
 
 __all__ = [
@@ -37,10 +36,6 @@ __all__ = [
 #: on (2**26: a 4 m cube at 1 cm; the core's distance transform takes 8 bytes per cell).
 MAX_CANOPY_CELLS = 1 << 26
 
-#: Distances (m) behind the camera, along its optical axis, of the points a view checks besides
-#: the camera itself: about where the UR5e's wrist 3 and wrist 2 stand behind the camera.
-WRIST_OFFSETS_M = (0.06, 0.12)
-
 
 def _check_margin(margin_m: float) -> float:
     if isinstance(margin_m, bool) or not (np.isfinite(margin_m) and margin_m >= 0.0):
@@ -49,8 +44,9 @@ def _check_margin(margin_m: float) -> float:
 
 
 class UnseenCanopy:
-    """The unseen canopy of a map (module docs) for point queries: a k-d tree of the occupied
-    voxels' centres (no grid), for a few points per view.
+    """The unseen canopy of a map (module docs) for point queries
+    (:meth:`applenbv.VoxelMap.unknown_near_occupied_at`: a ball search per never-observed cell,
+    no grid), for a few points per view.
 
     Parameters
     ----------
@@ -69,25 +65,20 @@ class UnseenCanopy:
     def __init__(self, voxel_map: VoxelMap, margin_m: float) -> None:
         self.margin_m = _check_margin(margin_m)
         self._map = voxel_map
-        self._size = float(voxel_map.voxel_size_m)
-        occupied = np.asarray(voxel_map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
-        self._tree = cKDTree(occupied) if len(occupied) else None
 
     def contains(self, points: FloatArray) -> NDArray[np.bool_]:
         """``(N,)`` whether the cell of each point ``(N, 3)`` (m) is in the unseen canopy (the
         same cells as :func:`unknown_canopy_centers`)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if self._tree is None or len(pts) == 0:
-            return np.zeros(len(pts), dtype=np.bool_)
-        centres = (np.floor(pts / self._size) + 0.5) * self._size
-        distance, _ = self._tree.query(centres, k=1, distance_upper_bound=self.margin_m + 1e-9)
-        unknown = np.asarray(self._map.query(centres)) == VoxelMap.UNKNOWN
-        inside: NDArray[np.bool_] = np.isfinite(distance) & unknown
+        inside: NDArray[np.bool_] = np.asarray(
+            self._map.unknown_near_occupied_at(pts, self.margin_m), dtype=np.bool_
+        )
         return inside
 
     def holds_view(self, position: FloatArray, world_from_camera: FloatArray) -> bool:
-        """Whether a view's camera, or a point :data:`WRIST_OFFSETS_M` behind it on its optical
-        axis, lies in the unseen canopy."""
+        """Whether a view's camera, or a point :data:`applenbv.WRIST_OFFSETS_M` behind it on its
+        optical axis, lies in the unseen canopy (the test of :class:`applenbv.NbvPlanner`'s
+        ``canopy_margin_m``, for a view it did not make)."""
         camera = np.asarray(position, dtype=np.float64).reshape(3)
         axis = np.asarray(world_from_camera, dtype=np.float64).reshape(3, 3)[:, 2]
         points = np.array([camera] + [camera - d * axis for d in WRIST_OFFSETS_M])

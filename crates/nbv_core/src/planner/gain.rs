@@ -24,6 +24,53 @@ pub trait OccupancySource: Sync {
     /// hits, [`LABEL_OTHER`] without hits); the planner reads only whether an occupied voxel is
     /// [`LABEL_APPLE`].
     fn for_each_observed(&self, f: &mut dyn FnMut(VoxelKey, VoxelState, u8));
+
+    /// For each point, whether its cell is never observed with an occupied voxel's centre
+    /// within `margin_m` of its centre ([`VoxelMap::unknown_near_occupied_at`], the same test;
+    /// `false` for a non-finite point or one whose key does not fit an `i32`).
+    ///
+    /// The default reads every observed voxel once ([`Self::for_each_observed`]) and compares
+    /// each never-observed point's cell with every occupied voxel: exact, for small hand-made
+    /// maps; [`VoxelMap`] answers with a ball search of its hash map.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0).
+    fn unknown_near_occupied_at(&self, points: &[[f64; 3]], margin_m: f64) -> Result<Vec<bool>> {
+        if !(margin_m.is_finite() && margin_m >= 0.0) {
+            return Err(NbvError::invalid(
+                "margin_m",
+                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
+            ));
+        }
+        let size = self.voxel_size_m();
+        let mut observed = std::collections::HashSet::new();
+        let mut occupied = Vec::new();
+        self.for_each_observed(&mut |key, state, _| {
+            observed.insert(key);
+            if state == VoxelState::Occupied {
+                occupied.push(key);
+            }
+        });
+        let key_of = |p: &[f64; 3]| -> Option<[i64; 3]> {
+            let k = p.map(|c| (c / size).floor());
+            k.iter()
+                .all(|c| c.is_finite() && c.abs() < f64::from(i32::MAX))
+                .then(|| k.map(|c| c as i64))
+        };
+        Ok(points
+            .iter()
+            .map(|p| {
+                key_of(p).is_some_and(|k| {
+                    let key = k.map(|c| c as i32);
+                    !observed.contains(&key)
+                        && occupied.iter().any(|o| {
+                            let d2: i64 = (0..3).map(|a| (k[a] - i64::from(o[a])).pow(2)).sum();
+                            (d2 as f64).sqrt() * size <= margin_m + 1e-9
+                        })
+                })
+            })
+            .collect())
+    }
 }
 
 impl OccupancySource for VoxelMap {
@@ -33,6 +80,10 @@ impl OccupancySource for VoxelMap {
 
     fn for_each_observed(&self, f: &mut dyn FnMut(VoxelKey, VoxelState, u8)) {
         self.for_each_voxel_unsorted(f);
+    }
+
+    fn unknown_near_occupied_at(&self, points: &[[f64; 3]], margin_m: f64) -> Result<Vec<bool>> {
+        VoxelMap::unknown_near_occupied_at(self, points, margin_m)
     }
 }
 

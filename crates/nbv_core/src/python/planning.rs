@@ -33,6 +33,14 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("UR5E_SHOULDER_HEIGHT_M", UR5E_SHOULDER_HEIGHT_M)?;
     m.add("DEFAULT_REACH_M", DEFAULT_REACH_M)?;
     m.add("DEFAULT_MIN_Z_M", DEFAULT_MIN_Z_M)?;
+    m.add(
+        "MAX_CANOPY_REJECTIONS",
+        crate::planner::MAX_CANOPY_REJECTIONS,
+    )?;
+    m.add(
+        "WRIST_OFFSETS_M",
+        PyTuple::new(m.py(), crate::planner::WRIST_OFFSETS_M)?,
+    )?;
     m.add("STANDOFF_RANGE_M", (MIN_STANDOFF_M, MAX_STANDOFF_M))?;
     m.add(
         "STRATEGIES",
@@ -545,7 +553,8 @@ impl NbvPlanner {
             exploration_weight = None, min_gain = None, roi_views_per_apple = None,
             roi_radius_range_m = None, cluster_distance_m = None, frontier_views = None,
             frontier_standoff_m = None, clearance_m = None, visited_distance_m = None,
-            max_grid_cells = None, exploration_ray_stride = None, min_bin_fill = None
+            max_grid_cells = None, exploration_ray_stride = None, min_bin_fill = None,
+            canopy_margin_m = None
         ),
         text_signature = "(strategy='bins', *, toward_in_world=None, shoulder_in_world=None, \
             reach_m=0.8, min_z_m=0.2, standoff_m=None, min_points_per_bin=100, seed=0, \
@@ -555,7 +564,8 @@ impl NbvPlanner {
             exploration_weight=0.001, min_gain=2.0, roi_views_per_apple=32, \
             roi_radius_range_m=(0.25, 0.5), cluster_distance_m=0.1, frontier_views=24, \
             frontier_standoff_m=0.3, clearance_m=0.03, visited_distance_m=0.03, \
-            max_grid_cells=134217728, exploration_ray_stride=4, min_bin_fill=None)"
+            max_grid_cells=134217728, exploration_ray_stride=4, min_bin_fill=None, \
+            canopy_margin_m=None)"
     )]
     // One keyword per setting, read in one place: the length is the list of settings.
     #[allow(clippy::too_many_arguments, clippy::too_many_lines)]
@@ -591,6 +601,7 @@ impl NbvPlanner {
         max_grid_cells: Option<&Bound<'_, PyAny>>,
         exploration_ray_stride: Option<&Bound<'_, PyAny>>,
         min_bin_fill: Option<&Bound<'_, PyAny>>,
+        canopy_margin_m: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let strategy = match given(strategy) {
             None => Strategy::Bins,
@@ -620,6 +631,7 @@ impl NbvPlanner {
             guarded(|| PlannerConfig::new(toward, shoulder, reach, min_z, standoff, min_points))?;
         config.strategy = strategy;
         config.min_bin_fill = optional_scalar(min_bin_fill, "min_bin_fill")?;
+        config.canopy_margin_m = optional_scalar(canopy_margin_m, "canopy_margin_m")?;
         config.seed = given(seed).map_or(Ok(0), |o| count_arg(o, "seed", u64::MAX >> 1))?;
         let c = &mut config.camera;
         c.hfov_rad = scalar_or(hfov_rad, "hfov_rad", c.hfov_rad)?;
@@ -847,6 +859,19 @@ impl NbvPlanner {
         self.with(py, |p| p.last_blocked().to_vec())
     }
 
+    /// The views the last `next_view` skipped because they lie in the unseen canopy (in the
+    /// order met; each marked visited).
+    #[getter]
+    fn last_canopy_rejections(&self, py: Python<'_>) -> Vec<View> {
+        self.with(py, |p| {
+            p.last_canopy_rejections()
+                .iter()
+                .copied()
+                .map(View)
+                .collect()
+        })
+    }
+
     /// The candidates of the last `next_view` with their scores.
     #[getter]
     fn last_candidates(&self, py: Python<'_>) -> Candidates {
@@ -947,6 +972,7 @@ impl NbvPlanner {
         d.set_item("standoff_m", c.view.standoff_m)?;
         d.set_item("min_points_per_bin", c.min_points_per_bin)?;
         d.set_item("min_bin_fill", c.min_bin_fill)?;
+        d.set_item("canopy_margin_m", c.canopy_margin_m)?;
         d.set_item("seed", c.seed)?;
         d.set_item("hfov_rad", c.camera.hfov_rad)?;
         d.set_item("image_aspect", c.camera.image_aspect)?;

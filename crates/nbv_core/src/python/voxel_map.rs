@@ -476,6 +476,20 @@ impl PyVoxelMap {
         keys_array(py, &keys)
     }
 
+    /// Whether each point's cell is one of `unknown_near_occupied(margin_m)`'s, (N,) bool.
+    fn unknown_near_occupied_at<'py>(
+        &self,
+        py: Python<'py>,
+        points_in_world: &Bound<'py, PyAny>,
+        margin_m: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let points = points_n3(points_in_world, "points_in_world")?;
+        let points = rows(&points)?;
+        let margin = scalar(margin_m, "margin_m")?;
+        let inside = detach(py, || self.read().unknown_near_occupied_at(&points, margin))?;
+        Ok(inside.into_pyarray(py))
+    }
+
     /// Keys of the region of interest around the occupied voxels of class `label`, sorted.
     #[pyo3(signature = (margin_m, *, label = None))]
     fn region_of_interest<'py>(

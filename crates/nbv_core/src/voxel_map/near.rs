@@ -15,8 +15,8 @@ impl VoxelMap {
     /// A cell at squared key distance `d²` from the nearest occupied voxel is within when
     /// `sqrt(d²) · voxel_size_m <= margin_m + 1e-9` (the test in `f64`, so a margin that is a
     /// whole number of voxels up to rounding keeps its boundary cells). The search covers the
-    /// occupied voxels' bounding box grown by `floor(margin_m / voxel_size_m + 1e-9)` cells on
-    /// each side, every cell that close; it computes the squared distances with the separable
+    /// occupied voxels' bounding box grown on each side by the largest whole number of cells `n`
+    /// with `n · voxel_size_m <= margin_m + 1e-9`, every cell that close; it computes the squared distances with the separable
     /// transform of Felzenszwalb and Huttenlocher (exact on the integer grid), one pass per axis.
     ///
     /// # Errors
@@ -36,7 +36,9 @@ impl VoxelMap {
         let size = self.params.voxel_size_m;
         let threshold = margin_m + 1e-9;
         let limit = squared_limit(threshold, size);
-        let grow = (margin_m / size + 1e-9).floor() as i64;
+        // The largest offset along one axis the limit admits (a margin just below a whole
+        // number of voxels still admits that number, by the 1e-9 of the test).
+        let grow = (limit as f64).sqrt().floor() as i64;
         let (mut lo, mut hi) = (first.map(i64::from), first.map(i64::from));
         for k in &keys {
             for a in 0..3 {
@@ -101,6 +103,64 @@ impl VoxelMap {
         }
         Ok(out)
     }
+}
+
+impl VoxelMap {
+    /// For each point, whether its cell is one of [`VoxelMap::unknown_near_occupied`]'s (never
+    /// observed, its centre within `margin_m` of an occupied voxel's centre, the same test);
+    /// `false` for a point with a non-finite coordinate or outside the key range. For a few
+    /// points: each never-observed cell searches the ball of key offsets within the margin,
+    /// nearest first, with one hash lookup per offset (about `4.2 (margin_m / voxel_size_m)³`
+    /// for a cell outside), instead of a transform of the whole box.
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0).
+    pub fn unknown_near_occupied_at(
+        &self,
+        points: &[[f64; 3]],
+        margin_m: f64,
+    ) -> Result<Vec<bool>> {
+        if !(margin_m.is_finite() && margin_m >= 0.0) {
+            return Err(NbvError::invalid(
+                "margin_m",
+                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
+            ));
+        }
+        let size = self.params.voxel_size_m;
+        let limit = squared_limit(margin_m + 1e-9, size);
+        let offsets = ball_offsets(limit);
+        Ok(points
+            .iter()
+            .map(|&p| {
+                self.key_of(p).is_some_and(|key| {
+                    self.state(key) == VoxelState::Unknown
+                        && offsets.iter().any(|d| {
+                            let near = [0, 1, 2].map(|a| i64::from(key[a]) + d[a]);
+                            near.iter().all(|&k| i32::try_from(k).is_ok())
+                                && self.state(near.map(|k| k as i32)) == VoxelState::Occupied
+                        })
+                })
+            })
+            .collect())
+    }
+}
+
+/// The key offsets `d` with `0 < |d|² <= limit`, by `|d|²` then offset.
+fn ball_offsets(limit: i64) -> Vec<[i64; 3]> {
+    let r = (limit as f64).sqrt().floor() as i64 + 1;
+    let mut out = Vec::new();
+    for x in -r..=r {
+        for y in -r..=r {
+            for z in -r..=r {
+                let d2 = x * x + y * y + z * z;
+                if d2 > 0 && d2 <= limit {
+                    out.push((d2, [x, y, z]));
+                }
+            }
+        }
+    }
+    out.sort_unstable();
+    out.into_iter().map(|(_, d)| d).collect()
 }
 
 /// The largest squared key distance `d²` with `sqrt(d²) · size <= threshold` (0 when none
@@ -193,7 +253,8 @@ mod tests {
             return Vec::new();
         }
         let size = map.voxel_size_m();
-        let grow = (margin_m / size + 1e-9).floor() as i32;
+        // a box certainly large enough: the distance test below decides
+        let grow = (margin_m / size).ceil() as i32 + 1;
         let lo = [0, 1, 2].map(|a| keys.iter().map(|k| k[a]).min().unwrap_or(0) - grow);
         let hi = [0, 1, 2].map(|a| keys.iter().map(|k| k[a]).max().unwrap_or(0) + grow);
         let mut out = Vec::new();
@@ -260,5 +321,51 @@ mod tests {
         }
         let err = map.unknown_near_occupied(2.5).unwrap_err().to_string();
         assert!(err.contains("MAX_CANOPY_CELLS"), "{err}");
+    }
+
+    /// The point query answers what the whole-box transform answers, cell for cell, for
+    /// points in and around the grown box (and false for points out of the key range).
+    #[test]
+    fn point_query_agrees_with_the_transform() {
+        for (size, seed) in [(0.01, 5), (0.02, 6)] {
+            let map = scanned_map(size, seed);
+            for margin in [0.0, 0.03, 0.06 - 5e-10, 0.071] {
+                let set: std::collections::HashSet<VoxelKey> = map
+                    .unknown_near_occupied(margin)
+                    .unwrap()
+                    .into_iter()
+                    .collect();
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let mut points: Vec<[f64; 3]> = (0..3000)
+                    .map(|_| {
+                        [
+                            rng.gen_range(0.3..0.7),
+                            rng.gen_range(-0.22..0.22),
+                            rng.gen_range(0.2..0.6),
+                        ]
+                    })
+                    .collect();
+                // and every cell of the set itself
+                points.extend(set.iter().map(|&k| map.center_of(k)));
+                points.push([f64::NAN, 0.0, 0.0]);
+                points.push([1e300, 0.0, 0.0]);
+                let inside = map.unknown_near_occupied_at(&points, margin).unwrap();
+                let mut hits = 0;
+                for (p, &got) in points.iter().zip(&inside) {
+                    let want = map.key_of(*p).is_some_and(|k| set.contains(&k));
+                    assert_eq!(got, want, "size {size} margin {margin} point {p:?}");
+                    hits += usize::from(got);
+                }
+                assert!(
+                    margin == 0.0 || hits >= set.len(),
+                    "the set's own cells are found"
+                );
+            }
+        }
+        let err = scanned_map(0.01, 7)
+            .unknown_near_occupied_at(&[[0.0; 3]], -1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("margin_m must be"), "{err}");
     }
 }
