@@ -144,7 +144,19 @@
 //! Gains are computed in parallel over candidates (rayon), each by one thread in ray order, so
 //! they are bit-identical for any number of threads.
 //!
-//! # 6. Visited views, stop and failures
+//! # 6. Visited views, the unseen canopy, stop and failures
+//! With `canopy_margin_m` set and a map given, a view whose camera, or a point
+//! [`WRIST_OFFSETS_M`] behind the camera on its optical axis, lies in the map's **unseen
+//! canopy** (a never-observed cell whose centre is within the margin of an occupied voxel's
+//! centre, any class: [`crate::voxel_map::VoxelMap::unknown_near_occupied_at`]) is refused: it
+//! is marked visited and the strategy's next choice is taken in the same call — `bins`: the
+//! next candidate in its order; `random`: a new draw, with the same generator, from the
+//! candidates left (so both return what marking the view visited and calling again returns);
+//! `gain`: the candidate of next largest gain (ties in candidate order) of the same scored set.
+//! After [`MAX_CANOPY_REJECTIONS`] refusals in one call the next choice is returned unchecked.
+//! The refused views are [`NbvPlanner::last_canopy_rejections`]. (The arm cannot stand in space
+//! around the tree that was never seen; its motion planning treats that space as an obstacle.)
+//!
 //! A returned view is marked visited: its (apple, bin) for a bin view, and its camera position
 //! for every kind. [`NbvPlanner::mark_visited`] / [`NbvPlanner::mark_view_visited`] do the same
 //! for a view the robot could not reach. The view budget is the caller's. Every call validates

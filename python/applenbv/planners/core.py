@@ -85,7 +85,7 @@ class CoreStrategyPlanner:
     ) -> None:
         self.name = name
         margin = None if safety is None else safety.unknown_margin_m
-        self._core = NbvPlanner(  # type: ignore[misc]
+        self._core = NbvPlanner(
             strategy,
             **settings,  # type: ignore[arg-type]
             canopy_margin_m=margin,
