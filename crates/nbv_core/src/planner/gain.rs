@@ -36,12 +36,7 @@ pub trait OccupancySource: Sync {
     /// # Errors
     /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0).
     fn unknown_near_occupied_at(&self, points: &[[f64; 3]], margin_m: f64) -> Result<Vec<bool>> {
-        if !(margin_m.is_finite() && margin_m >= 0.0) {
-            return Err(NbvError::invalid(
-                "margin_m",
-                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
-            ));
-        }
+        crate::voxel_map::check_margin(margin_m)?;
         let size = self.voxel_size_m();
         let mut observed = std::collections::HashSet::new();
         let mut occupied = Vec::new();

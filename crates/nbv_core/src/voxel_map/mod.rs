@@ -131,6 +131,7 @@ use crate::NbvError;
 pub use hash::KeyHasher;
 use hash::KeyMap;
 pub use labels::{class_of, ClassCounts, Label, LABEL_APPLE, LABEL_OTHER, N_CLASSES};
+pub(crate) use near::check_margin;
 pub use near::NEAR_MAX_CELLS;
 pub use params::{
     RayMode, VoxelMapParams, DEFAULT_MAX_VOXELS, MAX_VOXELS_LIMIT, VOXEL_SIZE_MAX_M,

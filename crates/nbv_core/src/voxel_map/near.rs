@@ -23,12 +23,7 @@ impl VoxelMap {
     /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0);
     /// [`NbvError::LimitExceeded`] when the grown box holds more than [`NEAR_MAX_CELLS`] cells.
     pub fn unknown_near_occupied(&self, margin_m: f64) -> Result<Vec<VoxelKey>> {
-        if !(margin_m.is_finite() && margin_m >= 0.0) {
-            return Err(NbvError::invalid(
-                "margin_m",
-                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
-            ));
-        }
+        check_margin(margin_m)?;
         let keys = self.occupied_keys();
         let Some(first) = keys.first() else {
             return Ok(Vec::new());
@@ -120,12 +115,7 @@ impl VoxelMap {
         points: &[[f64; 3]],
         margin_m: f64,
     ) -> Result<Vec<bool>> {
-        if !(margin_m.is_finite() && margin_m >= 0.0) {
-            return Err(NbvError::invalid(
-                "margin_m",
-                format!("must be a finite distance >= 0 (metres), got {margin_m}"),
-            ));
-        }
+        check_margin(margin_m)?;
         let size = self.params.voxel_size_m;
         let limit = squared_limit(margin_m + 1e-9, size);
         let offsets = ball_offsets(limit);
@@ -161,6 +151,18 @@ fn ball_offsets(limit: i64) -> Vec<[i64; 3]> {
     }
     out.sort_unstable();
     out.into_iter().map(|(_, d)| d).collect()
+}
+
+/// `Ok` for a margin that is a finite distance >= 0, else an error naming `margin_m`.
+pub(crate) fn check_margin(margin_m: f64) -> Result<()> {
+    if margin_m.is_finite() && margin_m >= 0.0 {
+        Ok(())
+    } else {
+        Err(NbvError::invalid(
+            "margin_m",
+            format!("must be a finite distance >= 0 (metres), got {margin_m}"),
+        ))
+    }
 }
 
 /// The largest squared key distance `d²` with `sqrt(d²) · size <= threshold` (0 when none
