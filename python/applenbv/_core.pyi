@@ -351,7 +351,8 @@ class NbvPlanner:
         `VoxelMap.unknown_near_occupied_at`): it marks the view visited and takes the
         strategy's next choice ("bins": the next candidate in order; "random": a new draw from
         the rest; "gain": the next largest gain), at most `MAX_CANOPY_REJECTIONS` times per
-        call (`last_canopy_rejections`). Without a map nothing is refused (default None).
+        call (`last_canopy_rejections`); when every choice is refused it returns None. Without
+        a map nothing is refused (default None).
 
     Raises
     ------

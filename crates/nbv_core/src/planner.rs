@@ -153,7 +153,9 @@
 //! next candidate in its order; `random`: a new draw, with the same generator, from the
 //! candidates left (so both return what marking the view visited and calling again returns);
 //! `gain`: the candidate of next largest gain (ties in candidate order) of the same scored set.
-//! After [`MAX_CANOPY_REJECTIONS`] refusals in one call the next choice is returned unchecked.
+//! After [`MAX_CANOPY_REJECTIONS`] refusals in one call the next choice is returned unchecked;
+//! a call whose every choice is refused returns `None` (for `gain`: no candidate outside the
+//! unseen canopy reaches `min_gain`; its candidates are not drawn again).
 //! The refused views are [`NbvPlanner::last_canopy_rejections`]. (The arm cannot stand in space
 //! around the tree that was never seen; its motion planning treats that space as an obstacle.)
 //!
