@@ -76,9 +76,9 @@ class UnseenCanopy:
         return inside
 
     def holds_view(self, position: FloatArray, world_from_camera: FloatArray) -> bool:
-        """Whether a view's camera, or a point :data:`applenbv.WRIST_OFFSETS_M` behind it on its
-        optical axis, lies in the unseen canopy (the test of :class:`applenbv.NbvPlanner`'s
-        ``canopy_margin_m``, for a view it did not make)."""
+        """Whether a view's camera, or a point :data:`WRIST_OFFSETS_M` (the core's constant)
+        behind it on its optical axis, lies in the unseen canopy (the test of
+        :class:`applenbv.NbvPlanner`'s ``canopy_margin_m``, for a view it did not make)."""
         camera = np.asarray(position, dtype=np.float64).reshape(3)
         axis = np.asarray(world_from_camera, dtype=np.float64).reshape(3, 3)[:, 2]
         points = np.array([camera] + [camera - d * axis for d in WRIST_OFFSETS_M])
