@@ -879,7 +879,8 @@ class VoxelMap:
         ``unknown_near_occupied(margin_m)``'s (the same test; False for a non-finite or
         out-of-range point). For a few points: each never-observed cell searches the ball of
         keys within the margin, with no transform of the whole box. Raises `NbvError` for a
-        negative or non-finite `margin_m`.
+        negative or non-finite `margin_m`, or one whose cube of key offsets would exceed
+        ``2**22`` cells (about 0.8 m at 1 cm).
         """
     def frontier_keys(
         self, *, box_min_m: ArrayLike | None = None, box_max_m: ArrayLike | None = None

@@ -132,7 +132,7 @@ pub use hash::KeyHasher;
 use hash::KeyMap;
 pub use labels::{class_of, ClassCounts, Label, LABEL_APPLE, LABEL_OTHER, N_CLASSES};
 pub(crate) use near::check_margin;
-pub use near::NEAR_MAX_CELLS;
+pub use near::{NEAR_MAX_BALL_OFFSETS, NEAR_MAX_CELLS};
 pub use params::{
     RayMode, VoxelMapParams, DEFAULT_MAX_VOXELS, MAX_VOXELS_LIMIT, VOXEL_SIZE_MAX_M,
     VOXEL_SIZE_MIN_M,

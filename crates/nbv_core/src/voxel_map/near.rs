@@ -8,6 +8,10 @@ use crate::error::{NbvError, Result};
 /// at 1 cm; the transform takes 8 bytes per cell).
 pub const NEAR_MAX_CELLS: u64 = 1 << 26;
 
+/// Most cells of the cube around a cell that [`VoxelMap::unknown_near_occupied_at`] searches
+/// (2^22: a margin of about 0.8 m at 1 cm; 24 bytes per offset of the ball inside).
+pub const NEAR_MAX_BALL_OFFSETS: u64 = 1 << 22;
+
 impl VoxelMap {
     /// The never-observed cells whose centre lies within `margin_m` of an occupied voxel's
     /// centre (Euclidean, any class), sorted by key.
@@ -109,7 +113,9 @@ impl VoxelMap {
     /// for a cell outside), instead of a transform of the whole box.
     ///
     /// # Errors
-    /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0).
+    /// [`NbvError::InvalidArgument`] naming `margin_m` (not a finite number >= 0);
+    /// [`NbvError::LimitExceeded`] when the cube of `2 (floor(margin_m / voxel_size_m) + 1) + 1`
+    /// cells a side holds more than [`NEAR_MAX_BALL_OFFSETS`].
     pub fn unknown_near_occupied_at(
         &self,
         points: &[[f64; 3]],
@@ -117,6 +123,16 @@ impl VoxelMap {
     ) -> Result<Vec<bool>> {
         check_margin(margin_m)?;
         let size = self.params.voxel_size_m;
+        let reach = (margin_m / size).floor() + 1.0;
+        let cube = (2.0 * reach + 1.0).powi(3);
+        if cube > NEAR_MAX_BALL_OFFSETS as f64 {
+            return Err(NbvError::LimitExceeded {
+                what: "the ball of key offsets within margin_m",
+                needed: format!("{cube:.0} offsets (margin_m = {margin_m} m)"),
+                limit: format!("{NEAR_MAX_BALL_OFFSETS} offsets"),
+                hint: "use a smaller margin or larger voxels",
+            });
+        }
         let limit = squared_limit(margin_m + 1e-9, size);
         let offsets = ball_offsets(limit);
         Ok(points
@@ -364,10 +380,16 @@ mod tests {
                 );
             }
         }
-        let err = scanned_map(0.01, 7)
+        let map = scanned_map(0.01, 7);
+        let err = map
             .unknown_near_occupied_at(&[[0.0; 3]], -1.0)
             .unwrap_err()
             .to_string();
         assert!(err.starts_with("margin_m must be"), "{err}");
+        let err = map
+            .unknown_near_occupied_at(&[[0.0; 3]], 5.0)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("offsets"), "{err}");
     }
 }
