@@ -1,6 +1,10 @@
 //! Never-observed cells near occupied ones: an exact Euclidean distance transform of the
 //! occupied cells over their bounding box grown by the margin.
 
+use std::sync::{Arc, Mutex, PoisonError};
+
+use rayon::prelude::*;
+
 use super::{VoxelKey, VoxelMap, VoxelState};
 use crate::error::{NbvError, Result};
 
@@ -68,38 +72,32 @@ impl VoxelMap {
             let [x, y, z] = [0, 1, 2].map(|a| (i64::from(k[a]) - lo[a]) as usize);
             grid[(x * ny + y) * nz + z] = 0;
         }
-        let mut line = LineTransform::default();
-        // z: contiguous lines
-        for chunk in grid.chunks_mut(nz) {
-            line.run_in_place(chunk, cap);
-        }
-        // y: within each x slab, stride nz
-        for slab in grid.chunks_mut(ny * nz) {
-            for z in 0..nz {
-                line.run_strided(slab, z, nz, ny, cap);
-            }
-        }
-        // x: stride ny * nz
+        transform_3d(&mut grid, [nx, ny, nz], cap);
         let plane = ny * nz;
-        for j in 0..plane {
-            line.run_strided(&mut grid, j, plane, nx, cap);
-        }
-        let mut out = Vec::new();
-        for (i, &d2) in grid.iter().enumerate() {
-            if d2 == 0 || d2 > limit {
-                continue;
-            }
-            let (x, rest) = (i / plane, i % plane);
-            let (y, z) = (rest / nz, rest % nz);
-            let key = [
-                (lo[0] + x as i64) as i32,
-                (lo[1] + y as i64) as i32,
-                (lo[2] + z as i64) as i32,
-            ];
-            if self.state(key) == VoxelState::Unknown {
-                out.push(key);
-            }
-        }
+        // the never-observed cells within the limit, slab by slab in parallel, in key order
+        let slabs: Vec<Vec<VoxelKey>> = grid
+            .par_chunks(plane)
+            .enumerate()
+            .map(|(x, slab)| {
+                let mut found = Vec::new();
+                for (rest, &d2) in slab.iter().enumerate() {
+                    if d2 == 0 || d2 > limit {
+                        continue;
+                    }
+                    let (y, z) = (rest / nz, rest % nz);
+                    let key = [
+                        (lo[0] + x as i64) as i32,
+                        (lo[1] + y as i64) as i32,
+                        (lo[2] + z as i64) as i32,
+                    ];
+                    if self.state(key) == VoxelState::Unknown {
+                        found.push(key);
+                    }
+                }
+                found
+            })
+            .collect();
+        let out: Vec<VoxelKey> = slabs.into_iter().flatten().collect();
         Ok(out)
     }
 }
@@ -134,7 +132,7 @@ impl VoxelMap {
             });
         }
         let limit = squared_limit(margin_m + 1e-9, size);
-        let offsets = ball_offsets(limit);
+        let offsets = cached_ball_offsets(limit);
         Ok(points
             .iter()
             .map(|&p| {
@@ -149,6 +147,41 @@ impl VoxelMap {
             })
             .collect())
     }
+}
+
+/// A ball of key offsets ([`ball_offsets`]), shared.
+type Ball = Arc<Vec<[i64; 3]>>;
+
+/// Balls of [`ball_offsets`] kept for [`cached_ball_offsets`] with their limits, most recent
+/// last.
+static BALLS: Mutex<Vec<(i64, Ball)>> = Mutex::new(Vec::new());
+
+/// Most balls [`BALLS`] keeps (one per margin and voxel size in use).
+const MAX_CACHED_BALLS: usize = 4;
+
+/// Balls of more offsets than this (24 MiB) are built for each call, not kept.
+const MAX_CACHED_BALL_OFFSETS: usize = 1 << 20;
+
+/// [`ball_offsets`]`(limit)`, built once per limit while it is in use: a planner asks for the
+/// same ball for every view it checks. The ball depends on `limit` alone, so a cached one is
+/// the one that would be built.
+fn cached_ball_offsets(limit: i64) -> Ball {
+    let mut balls = BALLS.lock().unwrap_or_else(PoisonError::into_inner);
+    if let Some(at) = balls.iter().position(|(l, _)| *l == limit) {
+        let entry = balls.remove(at);
+        let ball = Arc::clone(&entry.1);
+        balls.push(entry);
+        return ball;
+    }
+    let ball = Arc::new(ball_offsets(limit));
+    if ball.len() > MAX_CACHED_BALL_OFFSETS {
+        return ball;
+    }
+    if balls.len() >= MAX_CACHED_BALLS {
+        balls.remove(0);
+    }
+    balls.push((limit, Arc::clone(&ball)));
+    ball
 }
 
 /// The key offsets `d` with `0 < |d|² <= limit`, by `|d|²` then offset.
@@ -193,6 +226,58 @@ fn squared_limit(threshold: f64, size: f64) -> i64 {
         limit += 1;
     }
     limit
+}
+
+/// The squared Euclidean distance transform of `grid` (x slowest, then y, then z; `dims` cells
+/// a side), values capped at `cap`, in place: one pass of [`LineTransform`] per axis. Every line
+/// of a pass is independent, so the lines run in parallel (the same answer for any thread
+/// count).
+fn transform_3d(grid: &mut [i64], [nx, ny, nz]: [usize; 3], cap: i64) {
+    // z: contiguous lines
+    grid.par_chunks_mut(nz)
+        .for_each_init(LineTransform::default, |line, chunk| {
+            line.run_in_place(chunk, cap);
+        });
+    // y: within each x slab, stride nz
+    grid.par_chunks_mut(ny * nz)
+        .for_each_init(LineTransform::default, |line, slab| {
+            for z in 0..nz {
+                line.run_strided(slab, z, nz, ny, cap);
+            }
+        });
+    // x: stride ny * nz; lines are gathered into buffers in groups (in rounds, so the
+    // buffers stay small), transformed in parallel and written back
+    let plane = ny * nz;
+    let group = 64;
+    let round = group * 64;
+    for r0 in (0..plane).step_by(round) {
+        let r1 = (r0 + round).min(plane);
+        let starts: Vec<usize> = (r0..r1).step_by(group).collect();
+        let done: Vec<Vec<i64>> = starts
+            .par_iter()
+            .map_init(LineTransform::default, |line, &j0| {
+                let width = group.min(r1 - j0);
+                let mut lines = vec![0_i64; width * nx];
+                for x in 0..nx {
+                    let row = &grid[x * plane + j0..x * plane + j0 + width];
+                    for (l, &v) in row.iter().enumerate() {
+                        lines[l * nx + x] = v;
+                    }
+                }
+                for one in lines.chunks_mut(nx) {
+                    line.run_in_place(one, cap);
+                }
+                lines
+            })
+            .collect();
+        for (&j0, lines) in starts.iter().zip(&done) {
+            for (l, one) in lines.chunks(nx).enumerate() {
+                for (x, &v) in one.iter().enumerate() {
+                    grid[x * plane + j0 + l] = v;
+                }
+            }
+        }
+    }
 }
 
 /// Scratch space of the 1-D squared distance transform (lower envelope of parabolas).
@@ -263,6 +348,25 @@ impl LineTransform {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// The kept balls are the balls: over a sequence of limits that comes back to earlier
+    /// ones after more than `MAX_CACHED_BALLS` others pushed them out, and one too large to
+    /// keep, every ball handed out equals the one built afresh.
+    #[test]
+    fn a_kept_ball_is_the_ball_that_would_be_built() {
+        let too_large = 4500; // a radius of 67 cells: about 1.26 million offsets
+        assert!(ball_offsets(too_large).len() > MAX_CACHED_BALL_OFFSETS);
+        for limit in [4, 225, 4, 900, 1, 2, 3, 225, too_large, 4, 0, 900] {
+            assert_eq!(
+                *cached_ball_offsets(limit),
+                ball_offsets(limit),
+                "limit {limit}"
+            );
+        }
+        let balls = BALLS.lock().unwrap_or_else(PoisonError::into_inner);
+        assert!(balls.len() <= MAX_CACHED_BALLS);
+        assert!(balls.iter().all(|(l, _)| *l != too_large));
+    }
 
     /// The brute force: every cell of the grown box against every occupied voxel.
     fn brute(map: &VoxelMap, margin_m: f64) -> Vec<VoxelKey> {
