@@ -247,6 +247,35 @@ def test_from_perception_uses_voxels_spheres_padding_and_the_self_filter(client:
     ).is_valid(q)
 
 
+def test_joints_as_a_list_a_tuple_or_an_array_give_the_same_answers(client: int) -> None:
+    """The core checker reads joints given as a list or tuple of numbers (a state-validity
+    callback's form) as it reads an array: the same validity, contact and touched obstacles
+    over random configurations in a world of voxels, some free and some not; a list of the
+    wrong length or with a NaN is refused as an array is."""
+    robot = UR5e(client)
+    rng = np.random.default_rng(3)
+    voxels = rng.uniform([0.3, -0.6, 0.2], [0.9, 0.6, 1.0], (150, 3))
+    checker = CollisionChecker(client, robot, voxel_centers=voxels, voxel_size_m=0.04)
+    core = checker.core
+    answers = []
+    for _ in range(60):
+        q = robot.home_joints + rng.uniform(-0.8, 0.8, 6)
+        as_array = (core.is_valid(q), core.first_contact(q), core.touched_obstacles(q))
+        for form in (q.tolist(), tuple(q.tolist())):
+            assert (
+                core.is_valid(form),
+                core.first_contact(form),
+                core.touched_obstacles(form),
+            ) == (as_array)
+        answers.append(as_array[0])
+    assert any(answers)
+    assert not all(answers)
+    with pytest.raises(ValueError, match="q must have shape"):
+        core.is_valid([0.0] * 5)
+    with pytest.raises(ValueError, match="q must be finite"):
+        core.is_valid((0.0, 0.0, float("nan"), 0.0, 0.0, 0.0))
+
+
 def test_bad_arguments_name_the_argument(client: int) -> None:
     robot = UR5e(client)
     checker = CollisionChecker(client, robot)

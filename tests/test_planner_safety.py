@@ -173,7 +173,9 @@ def test_the_cores_unseen_canopy_is_the_distance_transforms_map_after_map() -> N
     """On maps whose occupied voxels come, go, spread far out, vanish and change size, the
     core's cells (VoxelMap.unknown_near_occupied) are those of scipy's distance transform of
     the whole grown box, bit for bit, for margins on and just off whole voxel counts and for
-    the preferred 0.30 m margin; UnseenCanopy's point query agrees on every one of them."""
+    the preferred 0.30 m margin; UnseenCanopy's point query agrees with them on a sample of
+    their cells and of points around them, in and out (the core's own tests compare the point
+    query with the transform on every cell)."""
     sequence = [
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5)]),
         _patch_map(VOXEL_M, [(0.5, 0.0, 0.5), (0.55, 0.12, 0.5)]),
@@ -190,7 +192,21 @@ def test_the_cores_unseen_canopy_is_the_distance_transforms_map_after_map() -> N
             np.testing.assert_array_equal(found, expected)
             if vmap.n_occupied:
                 assert len(found) > 0
-                assert UnseenCanopy(vmap, margin).contains(found).all()
+                rng = np.random.default_rng(len(found))
+                inside = found[rng.choice(len(found), min(len(found), 200), replace=False)]
+                # points around the canopy's cells, as far out as half the margin past them
+                near = found[rng.choice(len(found), 400)]
+                anywhere = near + rng.uniform(-0.5, 0.5, (400, 3)) * (margin + 2 * VOXEL_M)
+                size = float(vmap.voxel_size_m)
+                cells = (np.floor(anywhere / size) + 0.5) * size
+                member = {tuple(c) for c in np.round(found / size - 0.5).astype(np.int64)}
+                expected_anywhere = [
+                    tuple(k) in member for k in np.round(cells / size - 0.5).astype(np.int64)
+                ]
+                canopy = UnseenCanopy(vmap, margin)
+                assert canopy.contains(inside).all()
+                np.testing.assert_array_equal(canopy.contains(anywhere), expected_anywhere)
+                assert 0 < sum(expected_anywhere) < len(anywhere)
     with pytest.raises(ValueError, match="margin_m"):
         sequence[0].unknown_near_occupied(-0.01)
 
@@ -299,36 +315,12 @@ def test_remembered_swept_filter_drops_what_checking_every_path_drops(client: in
         for q_now in (None, q):
             cached = swept.dropped_voxels(robot, centres, cube, q_now)
             direct = touched_voxels(robot, centres, cube, swept.paths, q_now)
-            assert cached is not None
             np.testing.assert_array_equal(cached, direct)
         old_paths = touched_voxels(robot, centres, cube, swept.paths[:-1])
         late_and_swept += int(np.count_nonzero(old_paths & ~seen[present]))
         seen |= present
     assert late_and_swept > 0
     assert 0 < np.count_nonzero(direct) < len(direct)
-
-
-def test_a_hash_clash_falls_back_to_checking_every_path(
-    client: int, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """With every centre hashing alike the cache cannot tell voxels apart: it declines
-    (None), and a checker of perception still drops what checking every path drops."""
-    robot = UR5e(client)
-    q0 = robot.home_joints.copy()
-    q1 = q0 + np.array([0.2, -0.1, 0.1, 0.0, 0.2, 0.0])
-    swept_space(robot).add_path(np.linspace(q0, q1, 5))
-    block = _voxel_block(robot, q1, 0.12)
-    grown = VOXEL_M + 2 * 0.001
-    monkeypatch.setattr(
-        collision_module, "_centre_hashes", lambda bits: np.zeros(len(bits), dtype=np.uint64)
-    )
-    assert swept_space(robot).dropped_voxels(robot, block, grown, q1) is None
-    checker = CollisionChecker.from_perception(
-        robot, block, VOXEL_M, [], 0.0, 0.0, self_filter_q=q1
-    )
-    drop = touched_voxels(robot, block, grown, swept_space(robot).paths, q1)
-    assert 0 < np.count_nonzero(drop) < len(block)
-    np.testing.assert_array_equal(checker.voxel_centers, block[~drop])
 
 
 def test_the_swept_boxes_hold_the_arm_on_every_row(client: int) -> None:
@@ -342,7 +334,11 @@ def test_the_swept_boxes_hold_the_arm_on_every_row(client: int) -> None:
     )
     model = collision_module.arm_model(robot)
     path = np.random.default_rng(0).uniform(-np.pi, np.pi, (4, 6))
-    boxes = collision_module._path_part_boxes(model, path)
+    boxes = np.asarray(
+        model.part_boxes_on_path(
+            path, collision_module.SWEPT_STEP_RAD, margin_m=collision_module._BOX_MARGIN_M
+        )
+    )
     assert boxes.shape == (len(robot.shapes), 2, 3)
     names = list(robot.link_names)
     for row in _core.interpolate_path(path, collision_module.SWEPT_STEP_RAD):
@@ -360,28 +356,6 @@ def test_the_swept_boxes_hold_the_arm_on_every_row(client: int) -> None:
     np.testing.assert_allclose(wider[:, 1], boxes[:, 1] + 0.04, atol=1e-12)
     with pytest.raises(ValueError, match="margin_m"):
         model.part_boxes_on_path(path, 0.01, margin_m=-1.0)
-
-
-def test_hash_index_finds_every_added_hash_and_nothing_else() -> None:
-    """The swept filter's hash index gives the id of every hash added (over many additions
-    that grow the table, and runs of equal home slots at the table's end that wrap to its
-    start) and -1 for any other hash."""
-    rng = np.random.default_rng(5)
-    index = collision_module._HashIndex()
-    added: dict[int, int] = {}
-    batches = [rng.integers(0, 2**63, 20_000, dtype=np.int64).astype(np.uint64) * np.uint64(2)]
-    batches += [rng.integers(0, 2**63, 700, dtype=np.int64).astype(np.uint64) for _ in range(8)]
-    batches += [np.uint64(2**64 - 1) - np.arange(600, dtype=np.uint64)]  # all home in the last slot
-    for batch in batches:
-        fresh = np.array([h for h in np.unique(batch).tolist() if h not in added], dtype=np.uint64)
-        ids = np.arange(len(added), len(added) + len(fresh))
-        index.add(fresh, ids)
-        added.update(zip(fresh.tolist(), ids.tolist(), strict=True))
-        known = np.array(list(added), dtype=np.uint64)
-        np.testing.assert_array_equal(index.find(known), np.array(list(added.values())))
-        other = rng.integers(0, 2**63, 5000, dtype=np.int64).astype(np.uint64) * np.uint64(2) + 1
-        other = other[[h not in added for h in other.tolist()]]
-        assert np.all(index.find(other) == -1)
 
 
 def test_bad_voxel_centres_raise_as_before_and_the_filter_recovers(client: int) -> None:

@@ -30,6 +30,7 @@ __all__ = [
     "ScanStats",
     "Sphere",
     "Spheroid",
+    "SweptVoxels",
     "View",
     "VoxelMap",
     "__version__",
@@ -1109,6 +1110,33 @@ class ArmCollisionChecker:
         """The union of `touched_obstacles` over ``interpolate_path(waypoints, max_step_rad)``."""
     def clearance_m(self, q: ArrayLike, *, max_distance_m: float = 1.0) -> float:
         """Smallest signed distance (m) from the arm to anything checked, capped."""
+
+@final
+class SweptVoxels:
+    """The swept filter of one arm for voxel cubes of one edge: remembered paths, and which of
+    the voxel cubes it was given the arm intersects on them (each (path, voxel) pair checked
+    once; answers equal to checking every path against every voxel)."""
+
+    def __new__(
+        cls, arm: ArmModel, cube_m: float, step_rad: float, *, box_margin_m: float
+    ) -> SweptVoxels:
+        """Paths are checked at the rows of ``interpolate_path(path, step_rad)``; candidates are
+        pruned by boxes holding each primitive on those rows, grown by ``box_margin_m`` (m)."""
+    @property
+    def cube_m(self) -> float:
+        """Edge of the voxel cubes (m)."""
+    @property
+    def n_paths(self) -> int:
+        """Paths remembered."""
+    @property
+    def n_voxels(self) -> int:
+        """Distinct voxel centres remembered."""
+    def add_path(self, waypoints: ArrayLike) -> None:
+        """Remember the path ``waypoints`` ``(K, 6)`` (rad)."""
+    def dropped(self, voxel_centers: ArrayLike, q: ArrayLike | None = None) -> NDArray[np.bool_]:
+        """``(N,)`` whether the arm intersects each cube (centres ``(N, 3)``, m) on a remembered
+        path or at joints ``q``; the centres are remembered. A bad centre raises naming its
+        row, and nothing is remembered."""
 
 def interpolate_path(waypoints: ArrayLike, max_step_rad: float) -> NDArray[np.float64]:
     """``waypoints`` ``(K, 6)`` densified so no joint moves more than ``max_step_rad`` per row."""

@@ -9,9 +9,14 @@
 //!   every arm primitive but those on `base_link`, which stands on it), spheres (e.g. apples,
 //!   already padded), capsules and cylinders (branches), oriented boxes and axis-aligned cubes of
 //!   occupied voxels (centres + edge length). The solids sit in a bounding-volume hierarchy
-//!   (parry's [`Bvh`]); the voxels in a hash of 8³-voxel blocks, built in one pass (a world is
-//!   rebuilt from the map before every move) and queried block by block, so that a world of tens
-//!   of thousands of voxels costs each arm primitive a few block lookups.
+//!   (parry's [`Bvh`]); the voxels as bare centres in one array sorted by 8³-voxel block (a
+//!   counting sort, one hash lookup per voxel: a world is rebuilt from the map before every
+//!   move, about 40 ns per voxel) with a hash of the blocks' ranges, queried block by block, so
+//!   that a world of hundreds of thousands of voxels costs each arm primitive a few block
+//!   lookups.
+//! - The **swept filter** ([`SweptVoxels`], module `swept`): which voxel cubes the arm
+//!   intersected on the paths it executed (a perceived world drops them), each (path, voxel)
+//!   pair checked once.
 //! - **Self-collision**: the primitives of the given link pairs (frame indices) are tested
 //!   against each other; neighbouring links are left out by the caller.
 //!
@@ -25,7 +30,7 @@
 //! two checked configurations.
 
 use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, DefaultHasher};
+use std::hash::BuildHasherDefault;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
@@ -35,7 +40,11 @@ use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape, SupportMap};
 use rayon::prelude::*;
 
 use crate::kinematics::{ArmKinematics, BASE_FRAME, N_FRAMES, N_JOINTS};
+use crate::voxel_map::KeyHasher;
 use crate::{NbvError, Result};
+
+mod swept;
+pub use swept::SweptVoxels;
 
 /// Coordinates and sizes beyond this (metres) are rejected: no robot cell is that large.
 pub const MAX_COORDINATE_M: f64 = 1e4;
@@ -499,10 +508,12 @@ pub struct WorldSpec<'a> {
 #[derive(Debug, Clone)]
 pub struct CollisionWorld {
     ground_z_m: Option<f64>,
-    /// Spheres, capsules, cylinders, boxes (leaves of `bvh`), then voxels (in `grid`).
+    /// Spheres, capsules, cylinders, boxes (leaves of `bvh`); the voxels are in `grid`.
     obstacles: Vec<Obstacle>,
     bvh: Bvh,
     grid: VoxelGrid,
+    /// Every voxel's cube, about its centre.
+    voxel_cube: Cuboid,
     counts: [usize; 5],
     voxel_size_m: f64,
 }
@@ -510,32 +521,70 @@ pub struct CollisionWorld {
 /// Voxels per block edge of [`VoxelGrid`].
 const BLOCK_VOXELS: f64 = 8.0;
 
-type BlockMap = HashMap<[i64; 3], Vec<(u32, [f64; 3])>, BuildHasherDefault<DefaultHasher>>;
+type BlockKey = [i64; 3];
+type BlockSlots = HashMap<BlockKey, u32, BuildHasherDefault<KeyHasher>>;
 
-/// Voxel cubes hashed by block of [`BLOCK_VOXELS`]³ voxels: built in one pass (no tree), and a
-/// query visits only the blocks its box overlaps. The hasher is fixed, so iteration order (and
-/// with it every answer) is the same from run to run.
+/// A segment and a distance: only voxel centres within `within_m` of the segment `a`–`b` are
+/// wanted (an arm primitive's axis and the reach of its voxel quick test, see
+/// `CollisionChecker::part_hits`).
+struct NearAxis {
+    a: Point3<f64>,
+    b: Point3<f64>,
+    within_m: f64,
+}
+
+/// Slack (m) of the block pruning of [`VoxelGrid::visit`]: far above the rounding of the
+/// distances it compares, far below any size in the world.
+const REACH_SLACK_M: f64 = 1e-9;
+
+/// Voxel cubes bucketed by block of [`BLOCK_VOXELS`]³ voxels: built in one pass over the
+/// centres (one hash lookup each, then a counting sort into one flat array; no tree), and a
+/// query visits only the blocks its box overlaps. Blocks are kept in the order of their first
+/// voxel, each block's voxels in index order, so every answer is the same from run to run.
 #[derive(Debug, Clone, Default)]
 struct VoxelGrid {
     block_m: f64,
     half_m: f64,
-    blocks: BlockMap,
+    /// Every voxel's index and centre, block by block.
+    cells: Vec<(u32, [f64; 3])>,
+    /// Each block's slot in `ranges`.
+    slots: BlockSlots,
+    /// Each block's key and its range of `cells`, in the order of `cells`.
+    ranges: Vec<(BlockKey, u32, u32)>,
 }
 
 impl VoxelGrid {
-    fn new(obstacles: &[Obstacle], first: usize, voxel_size_m: f64) -> Self {
+    fn new(centres: &[Point3<f64>], voxel_size_m: f64) -> Self {
         let mut grid = Self {
             block_m: voxel_size_m * BLOCK_VOXELS,
             half_m: voxel_size_m / 2.0,
-            blocks: BlockMap::default(),
+            ..Self::default()
         };
-        for (i, o) in obstacles.iter().enumerate().skip(first) {
-            let c = o.pose.translation.vector;
+        // the slot of each voxel's block, and the voxels per block
+        let mut slot_of_voxel = Vec::with_capacity(centres.len());
+        let mut counts: Vec<u32> = Vec::new();
+        for c in centres {
             let key = [grid.block(c.x), grid.block(c.y), grid.block(c.z)];
-            grid.blocks
-                .entry(key)
-                .or_default()
-                .push((i as u32, [c.x, c.y, c.z]));
+            let slot = *grid.slots.entry(key).or_insert_with(|| {
+                grid.ranges.push((key, 0, 0));
+                counts.push(0);
+                (counts.len() - 1) as u32
+            });
+            counts[slot as usize] += 1;
+            slot_of_voxel.push(slot);
+        }
+        let mut next = Vec::with_capacity(counts.len());
+        let mut start = 0_u32;
+        for (range, &n) in grid.ranges.iter_mut().zip(&counts) {
+            *range = (range.0, start, start + n);
+            next.push(start);
+            start += n;
+        }
+        grid.cells = vec![(0, [0.0; 3]); centres.len()];
+        for (i, (c, &slot)) in centres.iter().zip(&slot_of_voxel).enumerate() {
+            let at = &mut next[slot as usize];
+            grid.cells[*at as usize] = (i as u32, [c.x, c.y, c.z]);
+            *at += 1;
         }
         grid
     }
@@ -544,32 +593,53 @@ impl VoxelGrid {
         (v / self.block_m).floor() as i64
     }
 
-    /// Calls `f` with the index of every voxel whose cube overlaps `aabb`, until it returns
-    /// true; returns whether it did.
-    fn visit(&self, aabb: &Aabb, mut f: impl FnMut(u32) -> bool) -> bool {
-        if self.blocks.is_empty() {
+    fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Calls `f` with the index and centre of every voxel whose cube overlaps `aabb`, until it
+    /// returns true; returns whether it did. With `near`, blocks every centre of which is
+    /// farther from the segment than its reach are skipped (a block's centres lie within its
+    /// half diagonal of the block's centre).
+    fn visit(
+        &self,
+        aabb: &Aabb,
+        near: Option<&NearAxis>,
+        mut f: impl FnMut(u32, &[f64; 3]) -> bool,
+    ) -> bool {
+        if self.cells.is_empty() {
             return false;
         }
+        let block_half_diagonal = self.block_m / 2.0 * 3f64.sqrt();
+        let out_of_reach = |key: &BlockKey| {
+            near.is_some_and(|r| {
+                let c = Point3::from(key.map(|k| (k as f64 + 0.5) * self.block_m));
+                segment_closest(&c, &r.a, &r.b).0 - block_half_diagonal > r.within_m + REACH_SLACK_M
+            })
+        };
         let lo = aabb.mins.coords.add_scalar(-self.half_m);
         let hi = aabb.maxs.coords.add_scalar(self.half_m);
         let k0 = [self.block(lo.x), self.block(lo.y), self.block(lo.z)];
         let k1 = [self.block(hi.x), self.block(hi.y), self.block(hi.z)];
         let n_range: f64 = (0..3).map(|a| (k1[a] - k0[a] + 1) as f64).product();
-        let mut scan = |cells: &Vec<(u32, [f64; 3])>| {
-            cells
+        let mut scan = |start: u32, end: u32| {
+            self.cells[start as usize..end as usize]
                 .iter()
-                .any(|&(i, c)| (0..3).all(|a| c[a] >= lo[a] && c[a] <= hi[a]) && f(i))
+                .any(|(i, c)| (0..3).all(|a| c[a] >= lo[a] && c[a] <= hi[a]) && f(*i, c))
         };
-        if n_range > self.blocks.len() as f64 {
-            self.blocks.iter().any(|(key, cells)| {
-                (0..3).all(|a| key[a] >= k0[a] && key[a] <= k1[a]) && scan(cells)
+        if n_range > self.ranges.len() as f64 {
+            self.ranges.iter().any(|&(key, start, end)| {
+                (0..3).all(|a| key[a] >= k0[a] && key[a] <= k1[a])
+                    && !out_of_reach(&key)
+                    && scan(start, end)
             })
         } else {
             for x in k0[0]..=k1[0] {
                 for y in k0[1]..=k1[1] {
                     for z in k0[2]..=k1[2] {
-                        if let Some(cells) = self.blocks.get(&[x, y, z]) {
-                            if scan(cells) {
+                        if let Some(&slot) = self.slots.get(&[x, y, z]) {
+                            let (key, start, end) = self.ranges[slot as usize];
+                            if !out_of_reach(&key) && scan(start, end) {
                                 return true;
                             }
                         }
@@ -589,6 +659,7 @@ impl CollisionWorld {
             obstacles: Vec::new(),
             bvh: Bvh::new(),
             grid: VoxelGrid::default(),
+            voxel_cube: Cuboid::new(Vector3::zeros()),
             counts: [0; 5],
             voxel_size_m: 0.0,
         }
@@ -624,18 +695,19 @@ impl CollisionWorld {
         let mut obstacles = Vec::with_capacity(n);
         push_round_obstacles(spec, &mut obstacles)?;
         push_box_obstacles(spec, &mut obstacles)?;
-        let n_solid = obstacles.len() - spec.voxel_centers.len();
-        let aabbs: Vec<Aabb> = obstacles[..n_solid]
+        check_voxels(spec)?;
+        let aabbs: Vec<Aabb> = obstacles
             .iter()
             .map(|o| o.prim.shape().compute_aabb(&o.pose))
             .collect();
         let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs);
-        let grid = VoxelGrid::new(&obstacles, n_solid, spec.voxel_size_m);
+        let grid = VoxelGrid::new(spec.voxel_centers, spec.voxel_size_m);
         Ok(Self {
             ground_z_m: spec.ground_z_m,
             obstacles,
             bvh,
             grid,
+            voxel_cube: Cuboid::new(Vector3::repeat(spec.voxel_size_m / 2.0)),
             counts: [
                 spec.spheres.len(),
                 spec.capsules.len(),
@@ -653,13 +725,49 @@ impl CollisionWorld {
 
     /// Calls `f` with every obstacle whose bounding box may overlap `aabb` (solids from the
     /// BVH, then voxels from the grid), until it returns true; returns whether it did.
-    fn visit(&self, aabb: &Aabb, mut f: impl FnMut(&Obstacle) -> bool) -> bool {
+    fn visit(&self, aabb: &Aabb, f: impl FnMut(&Obstacle) -> bool) -> bool {
+        self.visit_near(aabb, None, f)
+    }
+
+    /// As [`CollisionWorld::visit`], leaving out voxels whose centres are farther than
+    /// `near`'s reach from its segment (every solid whose box overlaps `aabb` is visited).
+    fn visit_near(
+        &self,
+        aabb: &Aabb,
+        near: Option<&NearAxis>,
+        mut f: impl FnMut(&Obstacle) -> bool,
+    ) -> bool {
         for leaf in self.bvh.intersect_aabb(aabb) {
             if f(&self.obstacles[leaf as usize]) {
                 return true;
             }
         }
-        self.grid.visit(aabb, |i| f(&self.obstacles[i as usize]))
+        self.grid
+            .visit(aabb, near, |i, c| f(&self.voxel_obstacle(i as usize, c)))
+    }
+
+    /// Voxel `index` (centre `c`) as an obstacle.
+    fn voxel_obstacle(&self, index: usize, c: &[f64; 3]) -> Obstacle {
+        Obstacle {
+            kind: ObstacleKind::Voxel,
+            index,
+            pose: Isometry3::translation(c[0], c[1], c[2]),
+            prim: Primitive::Cuboid(self.voxel_cube),
+        }
+    }
+
+    /// Every obstacle: the solids, then the voxels in index order.
+    #[cfg(test)]
+    fn every_obstacle(&self) -> Vec<Obstacle> {
+        let mut voxels: Vec<(u32, [f64; 3])> = self.grid.cells.clone();
+        voxels.sort_unstable_by_key(|&(i, _)| i);
+        let mut out = self.obstacles.clone();
+        out.extend(
+            voxels
+                .iter()
+                .map(|(i, c)| self.voxel_obstacle(*i as usize, c)),
+        );
+        out
     }
 
     /// Height of the ground plane (m), if any.
@@ -714,7 +822,7 @@ fn push_round_obstacles(spec: &WorldSpec<'_>, obstacles: &mut Vec<Obstacle>) -> 
     Ok(())
 }
 
-/// Oriented boxes and voxel cubes of `spec`, checked.
+/// Oriented boxes of `spec`, checked.
 fn push_box_obstacles(spec: &WorldSpec<'_>, obstacles: &mut Vec<Obstacle>) -> Result<()> {
     for (i, b) in spec.boxes.iter().enumerate() {
         crate::kinematics::check_isometry("world_from_box", &b.world_from_box)
@@ -734,10 +842,14 @@ fn push_box_obstacles(spec: &WorldSpec<'_>, obstacles: &mut Vec<Obstacle>) -> Re
             prim: Primitive::Cuboid(Cuboid::new(b.half_extents_m)),
         });
     }
+    Ok(())
+}
+
+/// The voxel centres and size of `spec`, checked.
+fn check_voxels(spec: &WorldSpec<'_>) -> Result<()> {
     if !spec.voxel_centers.is_empty() {
         check_size("voxel_size_m", spec.voxel_size_m, false)?;
     }
-    let half = spec.voxel_size_m / 2.0;
     for (i, c) in spec.voxel_centers.iter().enumerate() {
         check_point("voxel_centers", c).map_err(|e| match e {
             NbvError::InvalidArgument { problem, .. } => {
@@ -745,12 +857,6 @@ fn push_box_obstacles(spec: &WorldSpec<'_>, obstacles: &mut Vec<Obstacle>) -> Re
             }
             other => other,
         })?;
-        obstacles.push(Obstacle {
-            kind: ObstacleKind::Voxel,
-            index: i,
-            pose: Isometry3::translation(c.x, c.y, c.z),
-            prim: Primitive::Cuboid(Cuboid::new(Vector3::repeat(half))),
-        });
     }
     Ok(())
 }
@@ -864,7 +970,8 @@ impl CollisionChecker {
         for (i, part) in self.arm.parts.iter().enumerate() {
             let pose = &poses.parts[i];
             let aabb = part.prim.shape().compute_aabb(pose);
-            self.world.visit(&aabb, |obstacle| {
+            let near = self.reach(&poses, i);
+            self.world.visit_near(&aabb, Some(&near), |obstacle| {
                 if self.part_hits(&poses, i, obstacle) {
                     let d = depth(pose, &part.prim, &obstacle.pose, &obstacle.prim);
                     if best.is_none_or(|b| d < b.distance_m) {
@@ -1028,24 +1135,47 @@ impl CollisionChecker {
         waypoints: &[[f64; N_JOINTS]],
         max_step_rad: f64,
     ) -> Result<Vec<(ObstacleKind, usize)>> {
-        // an obstacle touched on one row is not tested again on the next ones
-        let mut touched: Vec<Vec<bool>> = OBSTACLE_KINDS
-            .iter()
-            .map(|&kind| vec![false; self.world.count(kind)])
-            .collect();
-        for q in interpolate(waypoints, max_step_rad)? {
-            let poses = self.arm.poses(&q);
-            for (i, part) in self.arm.parts.iter().enumerate() {
-                let aabb = part.prim.shape().compute_aabb(&poses.parts[i]);
-                self.world.visit(&aabb, |obstacle| {
-                    let seen = &mut touched[obstacle.kind as usize][obstacle.index];
-                    if !*seen && self.part_hits(&poses, i, obstacle) {
-                        *seen = true;
+        let rows = interpolate(waypoints, max_step_rad)?;
+        // runs of rows in parallel (a set union, the same for any thread count); in a run, an
+        // obstacle touched on one row is not tested again on the next ones
+        let run = rows
+            .len()
+            .div_ceil(4 * rayon::current_num_threads())
+            .max(16);
+        let none = || -> Vec<Vec<bool>> {
+            OBSTACLE_KINDS
+                .iter()
+                .map(|&kind| vec![false; self.world.count(kind)])
+                .collect()
+        };
+        let touched = rows
+            .par_chunks(run)
+            .map(|rows| {
+                let mut touched = none();
+                for q in rows {
+                    let poses = self.arm.poses(q);
+                    for (i, part) in self.arm.parts.iter().enumerate() {
+                        let aabb = part.prim.shape().compute_aabb(&poses.parts[i]);
+                        let near = self.reach(&poses, i);
+                        self.world.visit_near(&aabb, Some(&near), |obstacle| {
+                            let seen = &mut touched[obstacle.kind as usize][obstacle.index];
+                            if !*seen && self.part_hits(&poses, i, obstacle) {
+                                *seen = true;
+                            }
+                            false
+                        });
                     }
-                    false
-                });
-            }
-        }
+                }
+                touched
+            })
+            .reduce(none, |mut a, b| {
+                for (a, b) in a.iter_mut().zip(&b) {
+                    for (a, &b) in a.iter_mut().zip(b) {
+                        *a |= b;
+                    }
+                }
+                a
+            });
         let mut out: Vec<(ObstacleKind, usize)> = OBSTACLE_KINDS
             .iter()
             .zip(&touched)
@@ -1069,12 +1199,26 @@ impl CollisionChecker {
         for (i, part) in self.arm.parts.iter().enumerate() {
             let pose = &poses.parts[i];
             let aabb = part.prim.shape().compute_aabb(pose);
-            self.world.visit(&aabb, |obstacle| {
+            let near = self.reach(poses, i);
+            self.world.visit_near(&aabb, Some(&near), |obstacle| {
                 if self.part_hits(poses, i, obstacle) {
                     out.insert((obstacle.kind, obstacle.index));
                 }
                 false
             });
+        }
+    }
+
+    /// The voxel centres primitive `i` (at `poses`) can reach: within its bounding radius plus
+    /// a cube's half diagonal of its axis (the first quick test of
+    /// [`CollisionChecker::part_hits`], which rejects every other voxel), so leaving the others
+    /// out of a visit changes no answer.
+    fn reach(&self, poses: &Poses, i: usize) -> NearAxis {
+        let (a, b) = poses.axes[i];
+        NearAxis {
+            a,
+            b,
+            within_m: self.arm.parts[i].axis_radius + self.world.voxel_size_m / 2.0 * 3f64.sqrt(),
         }
     }
 
@@ -1121,14 +1265,16 @@ impl CollisionChecker {
     }
 
     fn any_obstacle_hit(&self, poses: &Poses) -> bool {
-        if self.world.obstacles.is_empty() {
+        if self.world.obstacles.is_empty() && self.world.grid.is_empty() {
             return false;
         }
         self.arm.parts.iter().enumerate().any(|(i, part)| {
             let pose = &poses.parts[i];
             let aabb = part.prim.shape().compute_aabb(pose);
-            self.world
-                .visit(&aabb, |obstacle| self.part_hits(poses, i, obstacle))
+            let near = self.reach(poses, i);
+            self.world.visit_near(&aabb, Some(&near), |obstacle| {
+                self.part_hits(poses, i, obstacle)
+            })
         })
     }
 
@@ -1299,7 +1445,7 @@ mod tests {
         ]
     }
 
-    const HOME: [f64; 6] = [
+    pub(super) const HOME: [f64; 6] = [
         2.052_292_148_318_86,
         -2.008_699_849_761_219,
         1.128_627_467_350_325_8,
@@ -1337,14 +1483,18 @@ mod tests {
         out
     }
 
-    fn checker(spec: &WorldSpec<'_>) -> CollisionChecker {
+    /// The `UR5e` at the origin with the camera 5 cm off the flange.
+    pub(super) fn ur5e_arm() -> ArmModel {
         let kin = ArmKinematics::ur5e(
             Isometry3::identity(),
             Isometry3::translation(0.0, 0.0, 0.05),
         )
         .unwrap();
-        let arm = ArmModel::new(kin, &ur5e_shapes(), &self_pairs()).unwrap();
-        CollisionChecker::new(arm, CollisionWorld::new(spec).unwrap(), true)
+        ArmModel::new(kin, &ur5e_shapes(), &self_pairs()).unwrap()
+    }
+
+    fn checker(spec: &WorldSpec<'_>) -> CollisionChecker {
+        CollisionChecker::new(ur5e_arm(), CollisionWorld::new(spec).unwrap(), true)
     }
 
     #[test]
@@ -1450,19 +1600,18 @@ mod tests {
             ..WorldSpec::default()
         });
         let (mut n_free, mut n_hit) = (0, 0);
+        let every = c.world.every_obstacle();
+        assert_eq!(every.len(), cloud.len());
         for _ in 0..300 {
             let q: [f64; N_JOINTS] = std::array::from_fn(|_| rng.gen_range(-3.1..3.1));
             let poses = c.arm.poses(&q);
             let exact = c.arm.parts.iter().enumerate().any(|(i, part)| {
-                c.world
-                    .obstacles
+                every
                     .iter()
                     .any(|o| hit(&poses.parts[i], &part.prim, &o.pose, &o.prim))
             });
             assert_eq!(c.any_obstacle_hit(&poses), exact, "{q:?}");
-            let exact_set: Vec<(ObstacleKind, usize)> = c
-                .world
-                .obstacles
+            let exact_set: Vec<(ObstacleKind, usize)> = every
                 .iter()
                 .filter(|o| {
                     c.arm
@@ -1481,6 +1630,78 @@ mod tests {
             }
         }
         assert!(n_free > 10 && n_hit > 10, "free {n_free}, hit {n_hit}");
+    }
+
+    /// In a dense cloud of 1 cm voxels filling the space in front of the camera (as an unseen
+    /// canopy does), where most blocks a primitive's box overlaps are out of its reach
+    /// and skipped, the checker still answers as parry over every voxel: `is_valid`, the
+    /// touched voxels, and the depth of the first contact; some configurations are free.
+    #[test]
+    fn skipping_blocks_out_of_reach_changes_no_answer_in_a_dense_cloud() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let arm = ur5e_arm();
+        let camera = arm.kinematics().world_from_camera(&HOME);
+        // a 40 cm cube of cells half full, its near face 2 cm in front of the camera
+        let centre = camera.translation.vector + camera.rotation * Vector3::z() * 0.22;
+        let mut cloud = Vec::new();
+        for x in -20..20 {
+            for y in -20..20 {
+                for z in -20..20 {
+                    let offset = Vector3::new(f64::from(x), f64::from(y), f64::from(z)) * 0.01;
+                    if rng.gen_bool(0.5) {
+                        cloud.push(Point3::from(centre + offset));
+                    }
+                }
+            }
+        }
+        let c = checker(&WorldSpec {
+            voxel_centers: &cloud,
+            voxel_size_m: 0.01,
+            ..WorldSpec::default()
+        });
+        let every = c.world.every_obstacle();
+        let (mut n_free, mut n_hit) = (0, 0);
+        for _ in 0..40 {
+            let q: [f64; N_JOINTS] = std::array::from_fn(|j| HOME[j] + rng.gen_range(-0.3..0.3));
+            let poses = c.arm.poses(&q);
+            let hits: Vec<(usize, &Obstacle)> = every
+                .iter()
+                .flat_map(|o| {
+                    c.arm
+                        .parts
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, part)| hit(&poses.parts[*i], &part.prim, &o.pose, &o.prim))
+                        .map(move |(i, _)| (i, o))
+                })
+                .collect();
+            assert_eq!(c.any_obstacle_hit(&poses), !hits.is_empty(), "{q:?}");
+            let mut exact_set: Vec<(ObstacleKind, usize)> =
+                hits.iter().map(|(_, o)| (o.kind, o.index)).collect();
+            exact_set.dedup();
+            assert_eq!(c.touched_obstacles(&q), exact_set, "{q:?}");
+            let deepest = hits
+                .iter()
+                .map(|(i, o)| depth(&poses.parts[*i], &c.arm.parts[*i].prim, &o.pose, &o.prim))
+                .fold(f64::INFINITY, f64::min);
+            match c.first_contact(&q) {
+                Some(Contact {
+                    other: ContactOther::Obstacle { .. },
+                    distance_m,
+                    ..
+                }) => {
+                    assert_eq!(distance_m.to_bits(), deepest.to_bits(), "{q:?}");
+                    n_hit += 1;
+                }
+                Some(other) => panic!("{q:?}: {other:?}"),
+                None => {
+                    assert!(hits.is_empty(), "{q:?}");
+                    n_free += 1;
+                }
+            }
+        }
+        assert!(n_free > 3 && n_hit > 3, "free {n_free}, hit {n_hit}");
     }
 
     /// A path's touched obstacles (each tested until touched once) are the union of the

@@ -1,20 +1,21 @@
 //! Bindings of [`crate::kinematics`] and [`crate::collision`]: `ArmModel`, `CollisionWorld`,
-//! `ArmCollisionChecker`, `interpolate_path`.
+//! `ArmCollisionChecker`, `SweptVoxels`, `interpolate_path`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard, PoisonError};
 
 use nalgebra::{Isometry3, Point3};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyAny, PyBool, PyTuple};
+use pyo3::types::{PyAny, PyBool, PyList, PyTuple};
 
 use super::arrays;
 use super::errors::{detach, guarded};
 use crate::collision::{
     self as core, ArmModel as CoreArm, CollisionWorld as CoreWorld, ContactOther, LinkShape,
-    LinkShapeKind, OrientedBox, Rod, WorldSpec,
+    LinkShapeKind, OrientedBox, Rod, SweptVoxels as CoreSwept, WorldSpec,
 };
 use crate::kinematics::{
     check_joints, isometry_from_rows, ArmKinematics, FRAME_NAMES, N_FRAMES, N_JOINTS,
@@ -26,6 +27,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ArmModel>()?;
     m.add_class::<CollisionWorld>()?;
     m.add_class::<ArmCollisionChecker>()?;
+    m.add_class::<SweptVoxels>()?;
     Ok(())
 }
 
@@ -36,6 +38,13 @@ fn joints(obj: &Bound<'_, PyAny>, name: &'static str) -> PyResult<[f64; N_JOINTS
             if let Ok(slice) = ro.as_slice() {
                 return guarded(|| check_joints(name, slice));
             }
+        }
+    }
+    // a list or tuple of six floats (what a planner's state-validity callback passes) without
+    // a NumPy array in between; anything else goes through NumPy as before
+    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        if let Ok(values) = obj.extract::<[f64; N_JOINTS]>() {
+            return guarded(|| check_joints(name, &values));
         }
     }
     let array = arrays::array_1d(obj, name)?;
@@ -673,6 +682,92 @@ impl ArmCollisionChecker {
             self.inner.self_collision(),
             self.n_checks()
         )
+    }
+}
+
+/// The swept filter of one arm for voxel cubes of one edge (`crate::collision::SweptVoxels`):
+/// remembered paths, and which registered voxel cubes the arm intersected on them.
+#[pyclass(module = "applenbv", frozen)]
+pub(crate) struct SweptVoxels {
+    inner: Mutex<CoreSwept>,
+}
+
+impl SweptVoxels {
+    /// The filter. Take it only with the GIL released (inside `detach`). A call that fails
+    /// leaves it unchanged (its checks come first), so a poisoned lock still holds a valid one.
+    fn lock(&self) -> MutexGuard<'_, CoreSwept> {
+        self.inner.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+#[pymethods]
+impl SweptVoxels {
+    #[new]
+    #[pyo3(signature = (arm, cube_m, step_rad, *, box_margin_m))]
+    fn new(
+        arm: &ArmModel,
+        cube_m: &Bound<'_, PyAny>,
+        step_rad: &Bound<'_, PyAny>,
+        box_margin_m: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let cube = arrays::scalar(cube_m, "cube_m")?;
+        let step = arrays::scalar(step_rad, "step_rad")?;
+        let margin = arrays::scalar(box_margin_m, "box_margin_m")?;
+        let inner = guarded(|| CoreSwept::new(arm.inner.clone(), cube, step, margin))?;
+        Ok(Self {
+            inner: Mutex::new(inner),
+        })
+    }
+
+    /// Edge of the voxel cubes (m).
+    #[getter]
+    fn cube_m(&self, py: Python<'_>) -> PyResult<f64> {
+        detach(py, || Ok(self.lock().cube_m()))
+    }
+
+    /// Paths remembered.
+    #[getter]
+    fn n_paths(&self, py: Python<'_>) -> PyResult<usize> {
+        detach(py, || Ok(self.lock().n_paths()))
+    }
+
+    /// Distinct voxel centres registered.
+    #[getter]
+    fn n_voxels(&self, py: Python<'_>) -> PyResult<usize> {
+        detach(py, || Ok(self.lock().n_voxels()))
+    }
+
+    /// Remember the path `waypoints` `(K, 6)` (rad).
+    fn add_path(&self, py: Python<'_>, waypoints: &Bound<'_, PyAny>) -> PyResult<()> {
+        let rows = joint_rows(waypoints, "waypoints")?;
+        detach(py, || self.lock().add_path(&rows))
+    }
+
+    /// `(N,)` bool: whether the arm intersects each voxel cube (centres `(N, 3)`) on a
+    /// remembered path or at joints `q`.
+    #[pyo3(signature = (voxel_centers, q=None))]
+    fn dropped<'py>(
+        &self,
+        py: Python<'py>,
+        voxel_centers: &Bound<'py, PyAny>,
+        q: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let centres = optional_points(Some(voxel_centers), "voxel_centers")?;
+        let q = q.map(|q| joints(q, "q")).transpose()?;
+        let out = detach(py, || self.lock().dropped(&centres, q.as_ref()))?;
+        Ok(Array1::from(out).into_pyarray(py))
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        detach(py, || {
+            let f = self.lock();
+            Ok(format!(
+                "SweptVoxels(cube_m={}, n_paths={}, n_voxels={})",
+                f.cube_m(),
+                f.n_paths(),
+                f.n_voxels()
+            ))
+        })
     }
 }
 

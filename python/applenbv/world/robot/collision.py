@@ -523,13 +523,12 @@ class CollisionChecker:
         # the filters look with cubes grown by a hair, so that a voxel the arm grazes between
         # two samples of a remembered path is dropped too (a retraced path is sampled elsewhere)
         grown = cube + 2.0 * SWEPT_TOLERANCE_M
-        swept = swept_space(robot)
-        drop = swept.dropped_voxels(robot, centres, grown, self_filter_q) if swept_is_free else None
-        if drop is None:
-            # directly, in a checker of everything (which raises for bad input as it always did)
-            paths = swept.paths if swept_is_free else ()
+        if swept_is_free:
+            drop = swept_space(robot).dropped_voxels(robot, centres, grown, self_filter_q)
+        else:
+            # the self filter alone, directly in a checker of everything
             checker = build(centres, SWEPT_TOLERANCE_M)
-            drop = _touched_in(checker.core, len(centres), paths, self_filter_q)
+            drop = _touched_in(checker.core, len(centres), (), self_filter_q)
         return build(np.ascontiguousarray(centres[~drop]))
 
     @property
@@ -722,323 +721,10 @@ def _touched_in(
     return out
 
 
-def _mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """SplitMix64's finaliser (in place): every input bit reaches every output bit."""
-    z ^= z >> np.uint64(30)
-    z *= np.uint64(0xBF58476D1CE4E5B9)
-    z ^= z >> np.uint64(27)
-    z *= np.uint64(0x94D049BB133111EB)
-    z ^= z >> np.uint64(31)
-    return z
-
-
-def _centre_hashes(bits: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """A 64-bit hash of each row of ``bits`` ``(N, 3)`` (the bits of voxel centres); equal rows
-    hash equal, and a match is confirmed on the bits themselves."""
-    h = _mix64(bits[:, 0] + np.uint64(0x9E3779B97F4A7C15))
-    h = _mix64(h ^ bits[:, 1])
-    return _mix64(h ^ bits[:, 2])
-
-
-class _HashIndex:
-    """Ids of distinct 64-bit hashes in an open-addressing table with linear probing, with
-    every operation vectorised: a hash's home slot is its top bits, and a lookup walks from it
-    to the first empty slot. The table is kept at most half full (a quarter after it grows)."""
-
-    def __init__(self) -> None:
-        self._bits = 0
-        self._keys: NDArray[np.uint64] = np.zeros(1, dtype=np.uint64)
-        self._ids: NDArray[np.int64] = np.full(1, -1, dtype=np.int64)
-        self._n = 0
-
-    def _home(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
-        if self._bits == 0:
-            return np.zeros(len(hashes), dtype=np.int64)
-        return (hashes >> np.uint64(64 - self._bits)).astype(np.int64)
-
-    def find(self, hashes: NDArray[np.uint64]) -> NDArray[np.int64]:
-        """The id of each hash, -1 for one not in the index."""
-        found = np.full(len(hashes), -1, dtype=np.int64)
-        if self._n == 0:
-            return found
-        mask = len(self._keys) - 1
-        slot = self._home(hashes)
-        todo = np.arange(len(hashes))
-        while len(todo):
-            at = slot[todo]
-            ids = self._ids[at]
-            match = (ids >= 0) & (self._keys[at] == hashes[todo])
-            found[todo[match]] = ids[match]
-            todo = todo[(ids >= 0) & ~match]
-            slot[todo] = (slot[todo] + 1) & mask
-        return found
-
-    def add(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
-        """Add distinct hashes none of which is in the index, with their ids."""
-        if 2 * (self._n + len(hashes)) > len(self._keys):
-            used = self._ids >= 0
-            every = np.concatenate([self._keys[used], hashes])
-            every_ids = np.concatenate([self._ids[used], ids])
-            self._rebuild(every, every_ids, max(4, int(4 * len(every) - 1).bit_length()))
-            return
-        self._probe_in(hashes, ids)
-
-    def _probe_in(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64]) -> None:
-        """Put each hash at the first free slot from its home, wrapping at the end."""
-        mask = len(self._keys) - 1
-        slot = self._home(hashes)
-        todo = np.arange(len(hashes))
-        while len(todo):
-            at = slot[todo]
-            free = self._ids[at] < 0
-            # of several hashes bound for one free slot, the first takes it
-            taken, first = np.unique(at[free], return_index=True)
-            winners = todo[free][first]
-            self._keys[taken], self._ids[taken] = hashes[winners], ids[winners]
-            placed = np.zeros(len(hashes), dtype=np.bool_)
-            placed[winners] = True
-            todo = todo[~placed[todo]]
-            slot[todo] = (slot[todo] + 1) & mask
-        self._n += len(hashes)
-
-    def _rebuild(self, hashes: NDArray[np.uint64], ids: NDArray[np.int64], bits: int) -> None:
-        """A table of ``2**bits`` slots holding ``hashes``, placed in home-slot order (each at
-        the first free slot from its home: ``max(home, previous + 1)``); the few that would
-        run past the end are then probed in from the start."""
-        self._bits = bits
-        home = self._home(hashes)
-        order = np.argsort(home, kind="stable")
-        rank = np.arange(len(hashes))
-        slot = np.maximum.accumulate(home[order] - rank) + rank
-        size = 1 << bits
-        fits = slot < size
-        self._keys = np.zeros(size, dtype=np.uint64)
-        self._ids = np.full(size, -1, dtype=np.int64)
-        placed = order[fits]
-        self._keys[slot[fits]], self._ids[slot[fits]] = hashes[placed], ids[placed]
-        self._n = len(placed)
-        self._probe_in(hashes[order[~fits]], ids[order[~fits]])
-
-
-#: Margin (m) added to the boxes of :func:`_path_part_boxes` (far above any rounding).
+#: Margin (m) added to the boxes the swept filter prunes with (far above any rounding): the
+#: core's :meth:`~applenbv._core.ArmModel.part_boxes_on_path` over the rows of
+#: ``interpolate_path(path, SWEPT_STEP_RAD)`` (:class:`~applenbv._core.SweptVoxels`).
 _BOX_MARGIN_M = 0.01
-
-
-def _path_part_boxes(model: _core.ArmModel, path: FloatArray) -> FloatArray:
-    """``(P, 2, 3)`` for each arm primitive the (min, max) corners of a box that holds it on
-    every row of ``interpolate_path(path, SWEPT_STEP_RAD)`` (the rows the swept filter checks),
-    grown by :data:`_BOX_MARGIN_M` (the core's
-    :meth:`~applenbv._core.ArmModel.part_boxes_on_path`)."""
-    boxes = model.part_boxes_on_path(path, SWEPT_STEP_RAD, margin_m=_BOX_MARGIN_M)
-    return np.asarray(boxes, dtype=np.float64)
-
-
-class _SweptVoxels:
-    """The swept filter of one robot for voxel cubes of one edge, remembered voxel by voxel.
-
-    Whether the arm on a path intersects a voxel cube depends on the path, the cube's centre and
-    its edge only: the core tests every voxel whose cube overlaps an arm primitive's box on its
-    own, whatever else the world holds. So the answer of each (path, voxel) pair is kept: every
-    voxel centre given is registered (identified by the exact bits of its centre, found through
-    a hash of them, :class:`_HashIndex`) with whether a checked path touches it, and a call
-    checks only what it has not checked before: a new path against every registered voxel not
-    yet swept (one kept checker of them, rebuilt once many voxels came after it,
-    :attr:`REBUILD_AFTER`; those only where the path's primitives' boxes reach them), and a new
-    voxel against the paths whose boxes reach it (:func:`_path_part_boxes`: boxes that hold
-    each primitive on every checked row). A voxel a path's boxes do not reach cannot be touched
-    on it, so the answers are those of :func:`touched_voxels` over every path, bit for bit.
-
-    Parameters
-    ----------
-    model : applenbv._core.ArmModel
-        The robot's model (:func:`arm_model`); the cache is only valid for it.
-    cube_m : float
-        Edge of the voxel cubes (m).
-    """
-
-    #: Voxels registered after the checker of every unswept voxel was built beyond which it is
-    #: rebuilt (this many, or a quarter of its voxels if more; until then a new path checks
-    #: them against its primitives' boxes, and those in reach in a checker of their own).
-    REBUILD_AFTER = 4096
-    REBUILD_FRACTION = 4
-
-    def __init__(
-        self,
-        model: _core.ArmModel,
-        cube_m: float,
-    ) -> None:
-        self.model = model
-        self.cube_m = cube_m
-        # the registered voxels by id, in buffers with room for more (``_n`` rows used)
-        self._n = 0
-        self._bits_buffer: NDArray[np.uint64] = np.zeros((0, 3), dtype=np.uint64)
-        self._centres_buffer: FloatArray = np.zeros((0, 3), dtype=np.float64)
-        self._swept_buffer: NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
-        self._index = _HashIndex()
-        self._paths: list[FloatArray] = []
-        self._boxes: list[FloatArray | None] = []
-        self._main: tuple[Any, NDArray[np.int64]] | None = None
-        self._pending: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
-
-    @property
-    def _bits(self) -> NDArray[np.uint64]:
-        return self._bits_buffer[: self._n]
-
-    @property
-    def _centres(self) -> FloatArray:
-        return self._centres_buffer[: self._n]
-
-    @property
-    def _swept(self) -> NDArray[np.bool_]:
-        return self._swept_buffer[: self._n]
-
-    def _append(self, bits: NDArray[np.uint64], centres: FloatArray) -> NDArray[np.int64]:
-        """Ids of new rows appended to the registry (not swept)."""
-        start, end = self._n, self._n + len(bits)
-        if end > len(self._bits_buffer):
-            room = max(end, 2 * len(self._bits_buffer))
-            grown_bits = np.zeros((room, 3), dtype=np.uint64)
-            grown_centres = np.zeros((room, 3), dtype=np.float64)
-            grown_swept = np.zeros(room, dtype=np.bool_)
-            grown_bits[:start], grown_centres[:start] = self._bits, self._centres
-            grown_swept[:start] = self._swept
-            self._bits_buffer, self._centres_buffer = grown_bits, grown_centres
-            self._swept_buffer = grown_swept
-        self._bits_buffer[start:end], self._centres_buffer[start:end] = bits, centres
-        self._swept_buffer[start:end] = False
-        self._n = end
-        return np.arange(start, end, dtype=np.int64)
-
-    def _lookup(
-        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64]
-    ) -> NDArray[np.int64] | None:
-        """Registered id of each row (-1 if new); None if a hash matched other bits."""
-        ids = self._index.find(hashes)
-        if self._n:
-            found = self._bits[np.maximum(ids, 0)]
-            new = ids < 0
-            found[new] = bits[new]  # nothing to confirm for a new row
-            if not np.array_equal(found, bits):
-                return None
-        return ids
-
-    def _path_boxes(self, k: int) -> FloatArray:
-        boxes = self._boxes[k]
-        if boxes is None:
-            boxes = self._boxes[k] = _path_part_boxes(self.model, self._paths[k])
-        return boxes
-
-    def _near(self, ids: NDArray[np.int64], boxes: FloatArray) -> NDArray[np.int64]:
-        """The voxels of ``ids`` whose cube overlaps one of ``boxes`` ``(P, 2, 3)``: the only
-        ones the arm can intersect where the boxes hold it."""
-        half = self.cube_m / 2.0
-        points = self._centres[ids]
-        # first the box around them all, then each one
-        inside = np.all(
-            (points - half <= boxes[:, 1].max(axis=0)) & (points + half >= boxes[:, 0].min(axis=0)),
-            axis=1,
-        )
-        ids, points = ids[inside], points[inside][:, None, :]
-        near: NDArray[np.bool_] = (points - half <= boxes[None, :, 1, :]) & (
-            points + half >= boxes[None, :, 0, :]
-        )
-        hit: NDArray[np.bool_] = np.any(np.all(near, axis=2), axis=1)
-        return ids[hit]
-
-    def _sweep_few(
-        self, ids: NDArray[np.int64], path: FloatArray | None, q: ArrayLike | None = None
-    ) -> NDArray[np.int64]:
-        """The voxels of ``ids`` the arm intersects on ``path`` (or at ``q``), in a checker of
-        them alone (the core tests a voxel on a path's rows only until it is touched once)."""
-        if not len(ids):
-            return ids
-        core = _voxel_checker(self.model, self._centres[ids], self.cube_m)
-        return ids[_voxels_touched(core, path, q)]
-
-    def _main_checker(self) -> tuple[Any, NDArray[np.int64]]:
-        """The checker of every unswept voxel registered when it was built (with their ids),
-        rebuilt when many voxels were registered after it (:attr:`_pending`)."""
-        if self._main is None or len(self._pending) > max(
-            self.REBUILD_AFTER, len(self._main[1]) // self.REBUILD_FRACTION
-        ):
-            ids = np.flatnonzero(~self._swept).astype(np.int64)
-            core = _voxel_checker(self.model, self._centres[ids], self.cube_m) if len(ids) else None
-            self._main = (core, ids)
-            self._pending = np.zeros(0, dtype=np.int64)
-        return self._main
-
-    def _sweep_registered(
-        self, path: FloatArray | None, q: ArrayLike | None = None
-    ) -> NDArray[np.int64]:
-        """Every registered unswept voxel the arm intersects on ``path`` (or at ``q``): the
-        main checker's, and those registered after it that lie near the arm."""
-        core, rows = self._main_checker()
-        touched = rows[_voxels_touched(core, path, q)] if core is not None else rows[:0]
-        self._pending = self._pending[~self._swept[self._pending]]
-        boxes = (
-            self._path_boxes(len(self._paths) - 1)
-            if path is not None
-            else _path_part_boxes(self.model, np.asarray(q, dtype=np.float64)[None])
-        )
-        late = self._sweep_few(self._near(self._pending, boxes), path, q)
-        return np.concatenate([touched, late])
-
-    def _register(
-        self, bits: NDArray[np.uint64], hashes: NDArray[np.uint64], centres: FloatArray
-    ) -> NDArray[np.int64] | None:
-        """Register new rows, checked against every path so far (those whose primitives' boxes
-        reach them); their ids (a repeated row gets one id), None on a hash clash."""
-        ordered = np.sort(hashes)
-        if not np.any(ordered[1:] == ordered[:-1]):  # distinct hashes: distinct centres
-            unique, first, inverse = hashes, np.arange(len(hashes)), np.arange(len(hashes))
-        else:
-            unique, first, inverse = np.unique(hashes, return_index=True, return_inverse=True)
-            inverse = inverse.reshape(-1)
-            if not np.array_equal(bits[first][inverse], bits):
-                return None
-        fresh = self._append(bits[first], centres[first])
-        self._index.add(unique, fresh)
-        for k, path in enumerate(self._paths):
-            # a cube the arm intersects on the path overlaps one of its primitives' boxes
-            self._swept[self._sweep_few(self._near(fresh, self._path_boxes(k)), path)] = True
-        self._pending = np.concatenate([self._pending, fresh])
-        return fresh[inverse.reshape(-1)]
-
-    def dropped(
-        self, centres: FloatArray, paths: Sequence[FloatArray], q: ArrayLike | None
-    ) -> NDArray[np.bool_] | None:
-        """As :func:`touched_voxels` over ``paths`` and ``q``; None if the cache cannot answer
-        (``paths`` is not the paths checked so far followed by new ones, or two centres' hashes
-        clash), then the caller computes it directly.
-
-        Every (path, voxel) pair is checked once: a new path against every voxel registered
-        before it, a new voxel against every path so far."""
-        n_old = len(self._paths)
-        if len(paths) < n_old or any(
-            a is not b for a, b in zip(self._paths, paths[:n_old], strict=True)
-        ):
-            return None
-        bits = centres.view(np.uint64).reshape(-1, 3)
-        hashes = _centre_hashes(bits)
-        ids = self._lookup(bits, hashes)
-        if ids is None:
-            return None
-        for path in paths[n_old:]:
-            self._paths.append(path)
-            self._boxes.append(None)
-            self._swept[self._sweep_registered(path)] = True
-        new = ids < 0
-        if new.any():
-            fresh = self._register(bits[new], hashes[new], centres[new])
-            if fresh is None:
-                return None
-            ids[new] = fresh
-        drop = self._swept[ids]
-        if q is not None:
-            here = np.zeros(len(self._swept), dtype=np.bool_)
-            here[self._sweep_registered(None, q)] = True
-            drop |= here[ids]
-        return drop
 
 
 class SweptSpace:
@@ -1053,7 +739,7 @@ class SweptSpace:
 
     def __init__(self) -> None:
         self._paths: list[FloatArray] = []
-        self._voxels: dict[float, _SweptVoxels] = {}
+        self._voxels: dict[float, tuple[_core.ArmModel, _core.SweptVoxels]] = {}
 
     def add_path(self, path: ArrayLike) -> None:
         """Remember ``path`` ``(K, 6)`` (rad); rows are checked at the step it is given with."""
@@ -1072,24 +758,29 @@ class SweptSpace:
 
     def dropped_voxels(
         self, robot: UR5e, centres: FloatArray, cube_m: float, q: ArrayLike | None = None
-    ) -> NDArray[np.bool_] | None:
+    ) -> NDArray[np.bool_]:
         """``(N,)`` whether ``robot``'s arm intersects each voxel cube (centres ``(N, 3)``, edge
         ``cube_m``) on a remembered path or at joints ``q``: :func:`touched_voxels` over
-        :attr:`paths`, from what earlier calls with this edge checked (only new paths and new
-        voxels are checked now); None when that cannot be used (a hash clash between two
-        centres), then :func:`touched_voxels` gives the answer."""
+        :attr:`paths`, bit for bit, from what earlier calls with this edge checked (the core's
+        :class:`~applenbv._core.SweptVoxels`: every centre given is remembered with whether a
+        path swept it, so only new paths and new voxels are checked now).
+
+        Raises
+        ------
+        ValueError
+            For a centre that is not finite (naming its row) or bad joints; nothing is
+            remembered from such a call.
+        """
         model = arm_model(robot)
         cache = self._voxels.get(cube_m)
-        if cache is None or cache.model is not model:
-            cache = self._voxels[cube_m] = _SweptVoxels(model, cube_m)
+        if cache is None or cache[0] is not model:
+            swept = _core.SweptVoxels(model, cube_m, SWEPT_STEP_RAD, box_margin_m=_BOX_MARGIN_M)
+            cache = self._voxels[cube_m] = (model, swept)
+        swept = cache[1]
+        for path in self._paths[swept.n_paths :]:
+            swept.add_path(path)
         points = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
-        try:
-            drop = cache.dropped(points, self._paths, q)
-        except ValueError:
-            drop = None  # bad centres: touched_voxels raises with the caller's row numbers
-        if drop is None:
-            del self._voxels[cube_m]
-        return drop
+        return np.asarray(swept.dropped(points, q), dtype=np.bool_)
 
 
 _SWEPT: weakref.WeakKeyDictionary[UR5e, SweptSpace] = weakref.WeakKeyDictionary()

@@ -351,8 +351,11 @@ def _validity(checker: CheckerLike) -> Callable[[Any], bool]:
     if isinstance(checker, CollisionChecker):
         is_valid = checker.core.is_valid
 
+        # the UR5e's six joints (N_JOINTS) read one by one: a loop over them costs this call,
+        # which OMPL makes for every state it checks, more than half again as much
+
         def valid_core(state: Any) -> bool:
-            return is_valid([state[j] for j in range(N_JOINTS)])
+            return is_valid([state[0], state[1], state[2], state[3], state[4], state[5]])
 
         return valid_core
 
