@@ -182,49 +182,58 @@ impl SweptVoxels {
             None => None,
         };
         let bits = |c: &Point3<f64>| [c.x.to_bits(), c.y.to_bits(), c.z.to_bits()];
-        // the known ones looked up in parallel, then the new ones registered in order
+        // The known ones looked up in parallel; the new ones (each distinct centre once, in
+        // order of first appearance) are checked against every remembered path before
+        // anything is registered, so that a failed check leaves the filter as it was.
         let known: Vec<Option<u32>> = centres
             .par_iter()
             .map(|c| self.ids.get(&bits(c)).copied())
             .collect();
-        let mut ids = Vec::with_capacity(centres.len());
-        let mut fresh = Vec::new();
-        for (c, id) in centres.iter().zip(known) {
-            let id = id.unwrap_or_else(|| {
-                let next = self.centres.len() as u32;
-                *self.ids.entry(bits(c)).or_insert_with(|| {
-                    self.centres.push(*c);
-                    self.swept.push(false);
-                    fresh.push(next);
-                    next
+        let first = self.centres.len() as u32;
+        let mut fresh_ids: HashMap<[u64; 3], u32, BuildHasherDefault<KeyHasher>> =
+            HashMap::default();
+        let mut fresh: Vec<Point3<f64>> = Vec::new();
+        let ids: Vec<u32> = centres
+            .iter()
+            .zip(known)
+            .map(|(c, id)| {
+                id.unwrap_or_else(|| {
+                    *fresh_ids.entry(bits(c)).or_insert_with(|| {
+                        fresh.push(*c);
+                        first + (fresh.len() - 1) as u32
+                    })
                 })
-            });
-            ids.push(id);
-        }
+            })
+            .collect();
         let half = self.cube_m / 2.0;
-        for k in 0..self.paths.len() {
-            let path = &self.paths[k];
-            let near: Vec<u32> = fresh
-                .iter()
-                .copied()
-                .filter(|&i| {
-                    !self.swept[i as usize] && path.reaches(&self.centres[i as usize], half)
-                })
+        let mut fresh_swept = vec![false; fresh.len()];
+        for path in &self.paths {
+            let near: Vec<usize> = (0..fresh.len())
+                .filter(|&j| !fresh_swept[j] && path.reaches(&fresh[j], half))
                 .collect();
-            for i in self.touched(&near, &self.paths[k].waypoints)? {
-                self.swept[i as usize] = true;
+            let rows: Vec<Point3<f64>> = near.iter().map(|&j| fresh[j]).collect();
+            for r in self.touched_among(&rows, &path.waypoints)? {
+                fresh_swept[near[r]] = true;
             }
         }
-        let mut drop: Vec<bool> = ids.iter().map(|&i| self.swept[i as usize]).collect();
+        let swept_at = |id: u32| match id.checked_sub(first) {
+            Some(j) => fresh_swept[j as usize],
+            None => self.swept[id as usize],
+        };
+        let mut drop: Vec<bool> = ids.iter().map(|&i| swept_at(i)).collect();
         if let Some(here) = here {
-            let near: Vec<u32> = (0..centres.len() as u32)
-                .filter(|&row| !drop[row as usize] && here.reaches(&centres[row as usize], half))
+            let near: Vec<usize> = (0..centres.len())
+                .filter(|&row| !drop[row] && here.reaches(&centres[row], half))
                 .collect();
-            let rows: Vec<Point3<f64>> = near.iter().map(|&r| centres[r as usize]).collect();
+            let rows: Vec<Point3<f64>> = near.iter().map(|&r| centres[r]).collect();
             for j in self.touched_among(&rows, &here.waypoints)? {
-                drop[near[j] as usize] = true;
+                drop[near[j]] = true;
             }
         }
+        // every check passed: register the new centres
+        self.ids.extend(fresh_ids);
+        self.centres.extend(fresh);
+        self.swept.extend(fresh_swept);
         Ok(drop)
     }
 
