@@ -299,23 +299,28 @@ pub(crate) fn slab_walk_with(
     let step_c: i32 = if key_end[c] >= key_start[c] { 1 } else { -1 };
     let inv_da = if d[a] == 0.0 { 0.0 } else { 1.0 / d[a] };
     let inv_vs = 1.0 / voxel_size;
-    // Along b and c in voxel units: position at the slab boundary s is (start + s d) / vs.
-    let (sb0, sc0) = (start[b] * inv_vs, start[c] * inv_vs);
+    // Along b and c in voxel units: the position at the exit boundary of slab i is
+    // (start + s_i d) / vs with s_i = s_0 + i ds, the boundary's fraction of the segment; it is
+    // computed from i each time (no running sum, so no rounding builds up along the ray).
+    let s0 = (f64::from(key_start[a] + i32::from(step_a > 0)) * voxel_size - start[a]) * inv_da;
+    let ds = voxel_size * inv_da.abs();
     let (db, dc) = (d[b] * inv_vs, d[c] * inv_vs);
+    let (b0, c0) = (start[b] * inv_vs + s0 * db, start[c] * inv_vs + s0 * dc);
+    let (db_slab, dc_slab) = (ds * db, ds * dc);
+    let (kb_end, kc_end) = (i64::from(key_end[b]), i64::from(key_end[c]));
     // The current key as three scalars (an array indexed by the runtime axes a, b, c would
     // live in memory, its loads and stores on the walk's dependency chain).
-    let (mut ka, mut kb, mut kc) = (key_start[a], key_start[b], key_start[c]);
+    let (mut kb, mut kc) = (key_start[b], key_start[c]);
+    let mut slab = 0.0_f64;
     for i in 0..=n_slabs {
         let (kb_out, kc_out) = if i == n_slabs {
             (key_end[b], key_end[c])
         } else {
-            let boundary = f64::from(ka + i32::from(step_a > 0)) * voxel_size;
-            let s = (boundary - start[a]) * inv_da;
-            let raw_b = floor_i64(sb0 + s * db);
-            let raw_c = floor_i64(sc0 + s * dc);
+            let raw_b = floor_i64(b0 + slab * db_slab);
+            let raw_c = floor_i64(c0 + slab * dc_slab);
+            slab += 1.0;
             // Clamp to the monotone range from the current key to the end key.
             let (kb_now, kc_now) = (i64::from(kb), i64::from(kc));
-            let (kb_end, kc_end) = (i64::from(key_end[b]), i64::from(key_end[c]));
             // (max then min: `clamp` without its bounds assertion; the bounds are ordered.)
             let out_b = if step_b > 0 {
                 raw_b.max(kb_now).min(kb_end.max(kb_now))
@@ -330,28 +335,47 @@ pub(crate) fn slab_walk_with(
             (out_b as i32, out_c as i32)
         };
         cursor.visit();
-        // Walk inside the slab to (kb_out, kc_out), crossing whichever boundary comes first.
-        while kb != kb_out || kc != kc_out {
-            let step_on_b = if kb == kb_out {
-                false
-            } else if kc == kc_out {
-                true
+        // Inside the slab to (kb_out, kc_out): the dominant axis moves at least as fast as the
+        // others, so each of them steps at most once here, except through rounding at the
+        // ends (then the general loop below).
+        let (move_b, move_c) = (kb != kb_out, kc != kc_out);
+        if move_b | move_c {
+            let single = (kb_out - kb).unsigned_abs() <= 1 && (kc_out - kc).unsigned_abs() <= 1;
+            if single && !(move_b & move_c) {
+                if move_b {
+                    kb += step_b;
+                    cursor.step(b, step_b);
+                } else {
+                    kc += step_c;
+                    cursor.step(c, step_c);
+                }
+                cursor.visit();
             } else {
-                let sb = (f64::from(kb + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
-                let sc = (f64::from(kc + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
-                sb < sc
-            };
-            if step_on_b {
-                kb += step_b;
-                cursor.step(b, step_b);
-            } else {
-                kc += step_c;
-                cursor.step(c, step_c);
+                // Cross whichever boundary comes first.
+                while kb != kb_out || kc != kc_out {
+                    let step_on_b = if kb == kb_out {
+                        false
+                    } else if kc == kc_out {
+                        true
+                    } else {
+                        let sb =
+                            (f64::from(kb + i32::from(step_b > 0)) * voxel_size - start[b]) / d[b];
+                        let sc =
+                            (f64::from(kc + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
+                        sb < sc
+                    };
+                    if step_on_b {
+                        kb += step_b;
+                        cursor.step(b, step_b);
+                    } else {
+                        kc += step_c;
+                        cursor.step(c, step_c);
+                    }
+                    cursor.visit();
+                }
             }
-            cursor.visit();
         }
         if i < n_slabs {
-            ka += step_a;
             cursor.step(a, step_a);
         }
     }
