@@ -268,3 +268,98 @@ def test_bad_arguments_raise(client: int) -> None:
     res = plan_motion(robot, checker, q, beyond)
     assert not res.success
     assert "outside the joint limits" in res.reason
+
+
+def _ompl_space() -> tuple[object, object]:
+    """A 6-D joint box and its SpaceInformation (OMPL's default motion validator)."""
+    import ompl.base as ob
+
+    space = ob.RealVectorStateSpace(6)
+    bounds = ob.RealVectorBounds(6)
+    bounds.setLow(-2 * math.pi)
+    bounds.setHigh(2 * math.pi)
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    return space, si
+
+
+def _ompl_state(space: object, q: np.ndarray) -> object:
+    state = space.allocState()  # type: ignore[attr-defined]
+    for j in range(6):
+        state[j] = float(q[j])
+    return state
+
+
+def test_ompl_interpolates_joint_states_as_the_core_does() -> None:
+    """The core's motion check rebuilds OMPL's states between two states as
+    ``a + (b - a) * t``; OMPL's own interpolation gives those bits exactly (500 random pairs
+    and fractions)."""
+    space, _ = _ompl_space()
+    rng = np.random.default_rng(4)
+    out = space.allocState()  # type: ignore[attr-defined]
+    for _ in range(500):
+        a, b = rng.uniform(-6, 6, 6), rng.uniform(-6, 6, 6)
+        n = int(rng.integers(2, 400))
+        t = int(rng.integers(1, n)) / n
+        space.interpolate(_ompl_state(space, a), _ompl_state(space, b), t, out)  # type: ignore[attr-defined]
+        got = np.array([out[j] for j in range(6)])
+        assert np.array_equal(got, a + (b - a) * t)
+
+
+def test_core_motion_check_equals_ompls_discrete_motion_validator(client: int) -> None:
+    """``motion_is_valid`` answers what OMPL's ``DiscreteMotionValidator`` answers, with as
+    many configurations checked as the validator's calls to the state-validity checker, on
+    300 motions among keep-out spheres (free and blocked ones, short and long)."""
+    robot = UR5e(client)
+    rng = np.random.default_rng(7)
+    home = robot.home_joints
+    cameras = [robot.world_from_camera(home + rng.normal(0, 0.6, 6))[:3, 3] for _ in range(6)]
+    apples = [(c, 0.06) for c in cameras]
+    checker = CollisionChecker(client, robot, apples=apples, self_collision=True)
+    space, si = _ompl_space()
+    calls = [0]
+
+    def valid(state: object) -> bool:
+        calls[0] += 1
+        return checker.is_valid(np.array([state[j] for j in range(6)]))  # type: ignore[index]
+
+    si.setStateValidityChecker(valid)  # type: ignore[attr-defined]
+    si.setStateValidityCheckingResolution(math.radians(1.0) / space.getMaximumExtent())  # type: ignore[attr-defined]
+    si.setup()  # type: ignore[attr-defined]
+    outcomes = set()
+    for _ in range(300):
+        a = home + rng.normal(0, 0.4, 6)
+        while not checker.is_valid(a):
+            a = home + rng.normal(0, 0.4, 6)
+        b = a + rng.normal(0, 0.5, 6) * rng.choice([0.05, 1.0])
+        s1, s2 = _ompl_state(space, a), _ompl_state(space, b)
+        calls[0] = 0
+        want = bool(si.checkMotion(s1, s2))  # type: ignore[attr-defined]
+        before = checker.n_checks
+        got = checker.core.motion_is_valid(a, b, space.validSegmentCount(s1, s2))  # type: ignore[attr-defined]
+        assert got == want
+        assert checker.n_checks - before == calls[0]
+        outcomes.add((want, calls[0] > 3))
+    assert outcomes == {(True, True), (True, False), (False, True), (False, False)}
+
+
+def test_plans_with_the_core_motion_check_equal_plans_with_ompls(
+    client: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """RRTConnect with the core's motion check finds the same path after the same number of
+    checks as with OMPL's default motion validator (same seed), around a keep-out sphere."""
+    from applenbv.world.robot import motion
+
+    robot = UR5e(client)
+    q_a, q_b = _pan_move(robot)
+    mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
+    checker = CollisionChecker(client, robot, apples=[(mid_cam, 0.05)])
+    core = [plan_motion(robot, checker, q_a, q_b, seed=s) for s in (3, 4)]
+    monkeypatch.setattr(motion, "_install_motion_validator", lambda *_: None)
+    default = [plan_motion(robot, checker, q_a, q_b, seed=s) for s in (3, 4)]
+    for c, d in zip(core, default, strict=True):
+        assert c.success
+        assert d.success
+        assert c.planner == d.planner == "rrtconnect"
+        assert np.array_equal(c.path, d.path)
+        assert c.n_checks == d.n_checks

@@ -1096,6 +1096,13 @@ class ArmCollisionChecker:
         """Whether the straight path ``q0 -> q1`` is free at steps of at most ``resolution_rad``."""
     def first_invalid_on_path(self, waypoints: ArrayLike, max_step_rad: float) -> int | None:
         """Index of the first colliding row of ``interpolate_path(waypoints, max_step_rad)``."""
+    def motion_is_valid(self, q0: ArrayLike, q1: ArrayLike, n_segments: int) -> bool:
+        """Whether the motion ``q0 -> q1`` is free as OMPL's ``DiscreteMotionValidator`` checks it.
+
+        ``q1`` first, then ``q0 + (q1 - q0) * j / n_segments`` for ``j = 1 .. n_segments - 1``
+        in the validator's bisection order, until one collides (``q0`` is taken to be valid);
+        each configuration checked counts in :attr:`n_checks`.
+        """
     def first_contact(self, q: ArrayLike) -> tuple[int, int, str, int, float] | None:
         """``(shape, frame, other_kind, other_index, distance_m)`` of the collision at ``q``.
 

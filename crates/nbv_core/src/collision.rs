@@ -1082,6 +1082,55 @@ impl CollisionChecker {
         Ok(true)
     }
 
+    /// Whether the motion `q0 -> q1` is free, decided exactly as OMPL's
+    /// `DiscreteMotionValidator::checkMotion(s1, s2)` decides it with this checker as its state
+    /// validity checker: `q1` first, then the states `q0 + (q1 - q0) t` at `t = j / n_segments`
+    /// for `j = 1 .. n_segments - 1` in the validator's order (the middle of the first interval
+    /// left, breadth first), until one collides; `q0` is taken to be valid. Returns the answer
+    /// and how many configurations were checked (the validator's calls to its checker).
+    ///
+    /// # Errors
+    /// [`NbvError::InvalidArgument`] naming `n_segments` above [`MAX_PATH_CHECKS`].
+    pub fn motion_is_valid(
+        &self,
+        q0: &[f64; N_JOINTS],
+        q1: &[f64; N_JOINTS],
+        n_segments: u64,
+    ) -> Result<(bool, usize)> {
+        if n_segments > MAX_PATH_CHECKS as u64 {
+            return Err(NbvError::invalid(
+                "n_segments",
+                format!("must be at most {MAX_PATH_CHECKS}, got {n_segments}"),
+            ));
+        }
+        if !self.is_valid(q1) {
+            return Ok((false, 1));
+        }
+        let mut checked = 1;
+        if n_segments >= 2 {
+            let nd = n_segments as f64;
+            let mut queue = std::collections::VecDeque::from([(1_u64, n_segments - 1)]);
+            while let Some(&(lo, hi)) = queue.front() {
+                let mid = u64::midpoint(lo, hi); // (lo + hi) / 2, as OMPL's ints
+                let t = mid as f64 / nd;
+                // OMPL's RealVectorStateSpace::interpolate, operation for operation
+                let q = std::array::from_fn(|j| q0[j] + (q1[j] - q0[j]) * t);
+                checked += 1;
+                if !self.is_valid(&q) {
+                    return Ok((false, checked));
+                }
+                queue.pop_front();
+                if lo < mid {
+                    queue.push_back((lo, mid - 1));
+                }
+                if hi > mid {
+                    queue.push_back((mid + 1, hi));
+                }
+            }
+        }
+        Ok((true, checked))
+    }
+
     /// Index of the first configuration of `interpolate(waypoints, max_step_rad)` in collision,
     /// or `None` when all are free (the rows are checked in order).
     ///
@@ -1836,6 +1885,62 @@ mod tests {
             let first = c.first_invalid_on_path(&[HOME, t], step).unwrap();
             assert_eq!(first, rows.iter().position(|q| !c.is_valid(q)));
         }
+    }
+
+    #[test]
+    fn the_bisecting_motion_check_checks_the_states_between_in_order_until_one_collides() {
+        let pan = [
+            HOME[0] - 1.5,
+            HOME[1] + 0.6,
+            HOME[2],
+            HOME[3],
+            HOME[4],
+            HOME[5],
+        ];
+        // a sphere where the camera passes halfway through the pan: that motion is blocked
+        let halfway: [f64; N_JOINTS] = std::array::from_fn(|k| 0.5 * (HOME[k] + pan[k]));
+        let camera = ur5e_arm()
+            .kinematics()
+            .world_from_camera(&halfway)
+            .translation
+            .vector;
+        let apples = [
+            (Point3::new(0.8, -0.07, 0.62), 0.07),
+            (Point3::from(camera), 0.05),
+        ];
+        let c = checker(&WorldSpec {
+            ground_z_m: Some(0.0),
+            spheres: &apples,
+            ..WorldSpec::default()
+        });
+        let mut n_blocked = 0;
+        for t in [
+            [1.6, -1.8, 1.3, 0.6, 0.5, -3.0],
+            [0.2, -1.0, 0.5, 0.3, 1.2, 0.0],
+            [2.5, -2.5, 2.0, 1.5, -0.5, -2.0],
+            pan,
+        ] {
+            for n in [0_u64, 1, 2, 3, 7, 64, 301] {
+                let states: Vec<[f64; N_JOINTS]> = (1..n.max(1))
+                    .map(|j| {
+                        let t_j = j as f64 / n as f64;
+                        std::array::from_fn(|k| HOME[k] + (t[k] - HOME[k]) * t_j)
+                    })
+                    .collect();
+                let free = c.is_valid(&t) && states.iter().all(|q| c.is_valid(q));
+                let (valid, checked) = c.motion_is_valid(&HOME, &t, n).unwrap();
+                assert_eq!(valid, free, "{t:?} in {n}");
+                // a free motion checks the goal and every state between, each once
+                if valid {
+                    assert_eq!(checked, 1 + states.len());
+                } else {
+                    n_blocked += 1;
+                    assert!((1..=1 + states.len()).contains(&checked));
+                }
+            }
+        }
+        assert!(n_blocked > 0);
+        assert!(c.motion_is_valid(&HOME, &HOME, 1 << 40).is_err());
     }
 
     #[test]

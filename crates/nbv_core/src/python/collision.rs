@@ -598,6 +598,22 @@ impl ArmCollisionChecker {
         Ok(valid)
     }
 
+    /// Whether the motion `q0 -> q1` is free as OMPL's `DiscreteMotionValidator` checks it
+    /// with `n_segments` segments (`q1`, then the states between in its bisection order).
+    fn motion_is_valid(
+        &self,
+        py: Python<'_>,
+        q0: &Bound<'_, PyAny>,
+        q1: &Bound<'_, PyAny>,
+        n_segments: u64,
+    ) -> PyResult<bool> {
+        let q0 = joints(q0, "q0")?;
+        let q1 = joints(q1, "q1")?;
+        let (valid, n) = detach(py, || self.inner.motion_is_valid(&q0, &q1, n_segments))?;
+        self.count(n);
+        Ok(valid)
+    }
+
     /// Index of the first colliding row of `interpolate_path(waypoints, max_step_rad)`, or None.
     fn first_invalid_on_path(
         &self,

@@ -16,8 +16,10 @@ same seed gives the same answer whatever else the machine is doing (a wall deadl
 makes a search that is cut short depend on the load).
 
 With the Rust :class:`~applenbv.world.robot.collision.CollisionChecker` the path checks run in
-the core (one call per path); any other :class:`~applenbv.world.robot.collision.CheckerLike`
-(the PyBullet reference) is queried configuration by configuration.
+the core (one call per path), and so do OMPL's motion checks (one call per motion, the states
+and their order those of OMPL's own validator); any other
+:class:`~applenbv.world.robot.collision.CheckerLike` (the PyBullet reference) is queried
+configuration by configuration.
 
 A path returned with a checker of perception
 (:meth:`~applenbv.world.robot.collision.CollisionChecker.from_perception`) is taken to be executed:
@@ -311,6 +313,7 @@ def _rrtconnect(
     setup = og.SimpleSetup(space)
     setup.setStateValidityChecker(_validity(checker))
     si = setup.getSpaceInformation()
+    _install_motion_validator(ob, si, space, checker)
     # OMPL's resolution is a fraction of the space's extent, measured in the Euclidean joint
     # metric; an L2 step <= max_step_rad bounds every joint's step by max_step_rad.
     si.setStateValidityCheckingResolution(max_step_rad / space.getMaximumExtent())
@@ -345,6 +348,48 @@ def _state(space: Any, q: FloatArray) -> Any:
     for j in range(N_JOINTS):
         state[j] = float(q[j])
     return state
+
+
+def _install_motion_validator(ob: Any, si: Any, space: Any, checker: CheckerLike) -> None:
+    """With the core checker, OMPL checks each motion in one call to the core
+    (:func:`_core_motion_validator`); other checkers keep OMPL's default validator."""
+    if isinstance(checker, CollisionChecker):
+        si.setMotionValidator(_core_motion_validator(ob)(si, checker, space))
+
+
+_MOTION_VALIDATOR: Any = None
+
+
+def _core_motion_validator(ob: Any) -> Any:
+    """The class of OMPL motion validators that check a whole motion in one core call.
+
+    OMPL's default (``DiscreteMotionValidator``) asks the state-validity checker, one Python
+    call per state, for the goal state and then the states between in bisection order;
+    :meth:`~applenbv._core.ArmCollisionChecker.motion_is_valid` checks the same states in the
+    same order and counts them the same way, so the search and its check budget are unchanged.
+    Built on first use (``ompl`` is imported lazily).
+    """
+    global _MOTION_VALIDATOR
+    if _MOTION_VALIDATOR is None:
+
+        class CoreMotionValidator(ob.MotionValidator):  # type: ignore[misc]
+            def __init__(self, si: Any, checker: CollisionChecker, space: Any) -> None:
+                super().__init__(si)
+                # no reference to ``si`` here: it owns this validator (a cycle OMPL's
+                # bindings cannot collect)
+                self._motion_is_valid = checker.core.motion_is_valid
+                self._segments = space.validSegmentCount
+
+            def checkMotion(self, s1: Any, s2: Any, *last_valid: Any) -> bool:  # noqa: N802
+                if last_valid:
+                    # RRTConnect and PathSimplifier call only the two-state form
+                    raise NotImplementedError("checkMotion(s1, s2, lastValid) is not supported")
+                start = [s1[0], s1[1], s1[2], s1[3], s1[4], s1[5]]
+                goal = [s2[0], s2[1], s2[2], s2[3], s2[4], s2[5]]
+                return bool(self._motion_is_valid(start, goal, self._segments(s1, s2)))
+
+        _MOTION_VALIDATOR = CoreMotionValidator
+    return _MOTION_VALIDATOR
 
 
 def _validity(checker: CheckerLike) -> Callable[[Any], bool]:
