@@ -206,10 +206,11 @@ def test_integration_declares_both_parities_the_extra_and_the_labelled_row(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """With OctoMap missing, its contenders are skipped with the reason and only the labelled
-    pairing (ours vs ours) remains; the section declares exact, fast, mixed and labelled."""
+    pairing (ours vs ours) remains; the section declares exact, fast, fast-same, mixed and
+    labelled."""
     spec = integration_section(TINY, [("dense", [dense_depth_scan(16, 12)], None)])
     labels = [p.label.split(" ")[0] for p in spec.pairings]
-    assert labels == ["exact", "fast", "mixed", "labelled"]
+    assert labels == ["exact", "fast", "fast-same", "mixed", "labelled"]
     exact = next(p for p in spec.pairings if p.label == "exact")
     assert (exact.ours, exact.peer) == (OURS_EXACT, OCTOMAP_EXACT)
     monkeypatch.setitem(sys.modules, "octomap", None)
@@ -223,7 +224,7 @@ def test_integration_declares_both_parities_the_extra_and_the_labelled_row(
 
 
 def test_integration_rows_at_parity_with_octomap() -> None:
-    """With OctoMap installed each workload has the four rows, CPU times beside wall ones, both
+    """With OctoMap installed each workload has the five rows, CPU times beside wall ones, both
     agreements and OctoMap's bytes per known voxel. The exact parity's occupied sets agree to
     >= 99 % and its free sets to > 95 % (the map's own agreement with OctoMap is
     tests/test_octomap_agreement.py's business; this checks that the modes are paired)."""
@@ -232,7 +233,7 @@ def test_integration_rows_at_parity_with_octomap() -> None:
         replace(TINY, resolutions_m=(0.01,)), [("dense", [dense_depth_scan(24, 18)], None)]
     )
     section = run_section(spec, replace(TINY, repeats=1), _silent)
-    assert len(section.rows) == 4
+    assert len(section.rows) == 5
     for row in section.rows:
         for key in ("ours_ms", "ours_cpu_ms", "peer_ms", "peer_cpu_ms", "cpu_speedup"):
             assert math.isfinite(float(row[key])), key  # type: ignore[arg-type]
@@ -246,6 +247,11 @@ def test_integration_rows_at_parity_with_octomap() -> None:
     assert fast["pairing"] == "fast"
     for key in ("iou_free_ours_vs_exact_pct", "iou_free_peer_vs_exact_pct"):
         assert 0.0 < float(fast[key]) <= 100.0, key  # type: ignore[arg-type]
+    # the same rule on both sides (its agreement: tests/test_octomap_agreement.py)
+    same = section.rows[2]
+    assert str(same["pairing"]).startswith("fast-same")
+    assert float(same["iou_occupied_pct"]) >= 99.0  # type: ignore[arg-type]
+    assert float(same["iou_free_pct"]) > 95.0  # type: ignore[arg-type]
     assert "iou_free_ours_vs_exact_pct" not in exact
 
 
@@ -408,7 +414,7 @@ def test_quick_run_has_every_section_row_and_file(
                 assert row[cell] > 0.0, (key, cell)
     parities = {r["pairing"].split(" ")[0] for r in result["sections"]["integration"]["rows"]}
     if result["peers"]["octomap"]["available"]:
-        assert parities == {"exact", "fast", "mixed", "labelled"}
+        assert parities == {"exact", "fast", "fast-same", "mixed", "labelled"}
     fits = [r for r in result["sections"]["fitting"]["rows"] if r["ours"] == "applenbv.fit_spheres"]
     assert all(r["ours_found"] == r["ours_n_true"] and r["ours_invented"] == 0 for r in fits)
     slopes = [s["slope"] for s in result["sections"]["scaling"]["extra"]["series"]]

@@ -147,3 +147,29 @@ def test_occupied_and_free_sets_and_query_states_agree_with_octomap(
     )
     assert agreement >= 0.99, f"query agreement {agreement:.4f}"
     assert {0, 1, 2} <= set(theirs.tolist())
+
+
+@pytest.mark.parametrize("res", [0.01, 0.005])
+@pytest.mark.parametrize("max_range_m", [None, 0.7])
+def test_per_voxel_rays_agree_with_octomaps_discretized_insertion(
+    res: float, max_range_m: float | None
+) -> None:
+    """``rays="per_voxel"`` is OctoMap's ``discretize=True`` rule (one ray per endpoint voxel,
+    to its centre; cut at the maximum range after discretizing): occupied and free sets agree
+    to >= 99 % (the rays to voxel centres from these origins pass exactly through voxel edges
+    more often than rays to raw points, where OctoMap's float32 ties decide)."""
+    ours = VoxelMap(res)
+    tree = octomap.OcTree(res)
+    for origin in ORIGINS:
+        pts = depth_scan(origin)
+        o = np.asarray(origin, dtype=np.float64)
+        ours.insert_scan(pts, o, max_range_m=max_range_m, rays="per_voxel")
+        tree.insertPointCloud(
+            pts, o, maxrange=-1.0 if max_range_m is None else max_range_m, discretize=True
+        )
+    occ, free = octomap_key_sets(tree, res)
+    assert len(free) > 10_000
+    iou_occ = iou(pack(ours.occupied_keys()), occ)
+    iou_free = iou(pack(ours.free_keys()), free)
+    assert iou_occ >= 0.99, f"occupied IoU {iou_occ:.4f}"
+    assert iou_free >= 0.99, f"free IoU {iou_free:.4f}"

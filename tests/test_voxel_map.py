@@ -317,7 +317,9 @@ def test_grouped_rays_keep_every_hit_and_mean_of_the_per_point_rule() -> None:
 
 
 def test_unknown_ray_mode_is_a_value_error() -> None:
-    with pytest.raises(ValueError, match="rays must be 'grouped' or 'per_point', got \"all\""):
+    with pytest.raises(
+        ValueError, match="rays must be 'grouped', 'per_point' or 'per_voxel', got \"all\""
+    ):
         VoxelMap(0.01).insert_scan([[1.0, 0.0, 0.0]], [0.0, 0.0, 0.0], rays="all")
 
 
@@ -618,7 +620,7 @@ def test_parameter_errors_blame_the_right_argument() -> None:
         VoxelMap(1e3)
     assert len(repr(VoxelMap(1e-4))) < 120
     with pytest.raises(
-        TypeError, match=r"rays must be 'grouped' or 'per_point' \(a str\), got None"
+        TypeError, match=r"rays must be 'grouped', 'per_point' or 'per_voxel' \(a str\), got None"
     ):
         VoxelMap(0.1).insert_scan([[0.5, 0, 0]], [0, 0, 0], rays=None)  # type: ignore[arg-type]
 
@@ -690,7 +692,7 @@ extreme = st.one_of(
     labels=st.one_of(st.none(), st.lists(st.integers(-2, 6), min_size=0, max_size=12)),
     margin=extreme,
     box=hnp.arrays(np.float64, (2, 3), elements=extreme),
-    rays=st.sampled_from(["grouped", "per_point"]),
+    rays=st.sampled_from(["grouped", "per_point", "per_voxel"]),
 )
 def test_extreme_finite_values_give_a_result_or_a_clear_error(
     points: np.ndarray,

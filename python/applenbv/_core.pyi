@@ -812,6 +812,10 @@ class VoxelMap:
           times fewer rays; the free set agrees with the per-point rule to > 99 % (IoU) on the
           OctoMap agreement and benchmark scans.
         - ``"per_point"``: one ray per raw point, exactly as OctoMap's ``insertPointCloud``.
+        - ``"per_voxel"``: one ray per distinct endpoint voxel, to the voxel's centre, as
+          OctoMap's ``insertPointCloud(..., discretize=True)``; truncated rays one per voxel of
+          their cut points, to its centre (OctoMap discretizes before it cuts, so the two differ
+          only for points beyond `max_range_m`).
 
         Rows with a NaN or infinite coordinate are skipped and counted in
         `ScanStats.n_skipped_nonfinite` (their labels are ignored). With `max_range_m`, rays
@@ -828,7 +832,7 @@ class VoxelMap:
         TypeError / ValueError
             For arrays of the wrong dtype / shape (`labels` must have an integer dtype and one
             dimension); TypeError for `rays` not a str, ValueError for a str other than
-            ``"grouped"`` or ``"per_point"``.
+            ``"grouped"``, ``"per_point"`` or ``"per_voxel"``.
         """
     def occupied_keys(self, label: int | np.integer[Any] | None = None) -> NDArray[np.int64]:
         """Keys of the occupied voxels (of class `label` if given), (K, 3) int64, sorted."""

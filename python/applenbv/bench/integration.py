@@ -5,7 +5,10 @@ the same maximum range, in two parities (each side given the same option, issue 
 
 * ``exact``: ours ``rays="per_point"`` against OctoMap ``discretize=False`` (one ray per point);
 * ``fast``: ours ``rays="grouped"`` (one ray per quarter-voxel group of endpoints) against
-  OctoMap ``discretize=True`` (one ray per endpoint voxel).
+  OctoMap ``discretize=True`` (one ray per endpoint voxel);
+* ``fast-same``: ours ``rays="per_voxel"`` (OctoMap's discretize rule: one ray per endpoint
+  voxel, to its centre) against OctoMap ``discretize=True``: the fast parity with the same rays
+  on both sides.
 
 Two more rows per workload: ``mixed``, our fast mode against OctoMap's exact one (what earlier
 READMEs quoted; an extra, not a parity), and ``labelled``, our fast mode with the scans' labels
@@ -60,6 +63,7 @@ LABELLED_GOAL = slowdown_goal(1.15, at_least={"iou_occupied_pct": 100.0, "iou_fr
 
 OURS_EXACT = "VoxelMap per_point"
 OURS_FAST = "VoxelMap grouped"
+OURS_FAST_SAME = "VoxelMap per_voxel"
 OURS_LABELLED = "VoxelMap grouped, labelled"
 OCTOMAP_EXACT = "OctoMap discretize=False"
 OCTOMAP_FAST = "OctoMap discretize=True"
@@ -235,8 +239,8 @@ def integration_section(
     Returns
     -------
     SectionSpec
-        Contenders ours exact / fast / fast labelled and OctoMap exact / fast; pairings exact,
-        fast, mixed (extra) and labelled.
+        Contenders ours exact / fast / fast per voxel / fast labelled and OctoMap exact / fast;
+        pairings exact, fast, fast-same, mixed (extra) and labelled.
     """
     workloads = []
     for name, scans, max_range in scan_sets:
@@ -258,6 +262,7 @@ def integration_section(
     contenders = [
         Contender(OURS_EXACT, lambda job: insert_voxel_map(job, "per_point")),
         Contender(OURS_FAST, lambda job: insert_voxel_map(job, "grouped")),
+        Contender(OURS_FAST_SAME, lambda job: insert_voxel_map(job, "per_voxel")),
         Contender(OURS_LABELLED, lambda job: insert_voxel_map(job, "grouped", labelled=True)),
         peer(
             OCTOMAP_EXACT,
@@ -273,6 +278,12 @@ def integration_section(
     pairings = [
         Pairing(OURS_EXACT, OCTOMAP_EXACT, "exact", PARITY_GOAL),
         Pairing(OURS_FAST, OCTOMAP_FAST, "fast", PARITY_GOAL),
+        Pairing(
+            OURS_FAST_SAME,
+            OCTOMAP_FAST,
+            "fast-same (ours per_voxel: OctoMap's discretize rule)",
+            PARITY_GOAL,
+        ),
         Pairing(
             OURS_FAST, OCTOMAP_EXACT, "mixed (extra, not a parity: ours fast vs OctoMap exact)"
         ),
@@ -299,7 +310,9 @@ def integration_section(
         ],
         notes=[
             "exact = ours rays='per_point' vs OctoMap insertPointCloud(discretize=False); "
-            "fast = ours rays='grouped' vs discretize=True; mixed is an extra row, not a parity.",
+            "fast = ours rays='grouped' vs discretize=True; fast-same = ours rays='per_voxel' "
+            "(one ray per endpoint voxel, to its centre: OctoMap's discretize rule) vs "
+            "discretize=True; mixed is an extra row, not a parity.",
             "speed-up = peer median / ours (wall); CPU x = the same for process CPU time "
             "(ours uses every core, OctoMap one).",
             "B/known voxel: ours VoxelMap.memory_bytes / known voxels; OctoMap memoryUsage() / "

@@ -158,7 +158,7 @@ fn label_arg(obj: Option<&Bound<'_, PyAny>>, name: &'static str) -> PyResult<Opt
     }
 }
 
-/// The `rays` argument: `"grouped"` or `"per_point"`; anything else (`None` included) is an
+/// The `rays` argument: `"grouped"`, `"per_point"` or `"per_voxel"`; anything else (`None` included) is an
 /// error that says what is accepted.
 #[derive(Clone, Copy)]
 struct Rays(RayMode);
@@ -167,7 +167,7 @@ impl FromPyObject<'_, '_> for Rays {
     type Error = PyErr;
 
     fn extract(obj: pyo3::Borrowed<'_, '_, PyAny>) -> PyResult<Self> {
-        let expected = "rays must be 'grouped' or 'per_point'";
+        let expected = "rays must be 'grouped', 'per_point' or 'per_voxel'";
         let Ok(text) = obj.cast::<PyString>() else {
             return Err(PyTypeError::new_err(format!(
                 "{expected} (a str), got {} of type {}",
@@ -179,6 +179,7 @@ impl FromPyObject<'_, '_> for Rays {
         match text.to_str()? {
             "grouped" => Ok(Self(RayMode::Grouped)),
             "per_point" => Ok(Self(RayMode::PerPoint)),
+            "per_voxel" => Ok(Self(RayMode::PerVoxel)),
             other => Err(PyValueError::new_err(format!("{expected}, got {other:?}"))),
         }
     }

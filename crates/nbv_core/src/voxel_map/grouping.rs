@@ -4,7 +4,7 @@ use rayon::prelude::*;
 
 use super::labels::{add_counts, ClassCounts, Label};
 use super::update::Ray;
-use super::{VoxelKey, KEY_LIMIT};
+use super::{key_of_point, VoxelKey, KEY_LIMIT};
 
 /// One voxel's hits in one scan.
 #[derive(Debug, Clone, Copy)]
@@ -72,12 +72,21 @@ pub(super) fn group_hits(
 /// the mean of each group, its end key being the group's voxel. Groups are sorted by (kind,
 /// voxel key, cell) and each carries its smallest row (for error messages): nothing depends on
 /// the number of threads.
+///
+/// With `per_voxel` ([`RayMode::PerVoxel`](super::RayMode::PerVoxel), OctoMap's discretize
+/// rule) a group is the whole voxel and its ray is aimed at the voxel's centre; a truncated
+/// ray is grouped by the voxel of its raw point (`PerVoxel::points`, by row) and its ray is
+/// aimed at that voxel's centre and cut at `PerVoxel::max_range_m`, as OctoMap discretizes
+/// before it cuts (where the raw point's key is out of range, by its cut point's voxel).
 pub(super) fn discretize(
     rays: &[(usize, Ray)],
     origin: [f64; 3],
     voxel_size: f64,
     labels: Option<&[Label]>,
+    per_voxel: Option<PerVoxel<'_>>,
 ) -> (Vec<HitGroup>, Vec<(usize, Ray)>) {
+    let whole_voxels = per_voxel.is_some();
+    let group_key = |row: usize, r: &Ray| group_key(per_voxel, voxel_size, row, r);
     let inv2 = 2.0 / voxel_size;
     let bias = i64::from(KEY_LIMIT);
     // Sort key: truncated flag (bit 99), key + 2^30 per axis (32 bits each: |key| <= 2^30, so
@@ -87,7 +96,7 @@ pub(super) fn discretize(
         .par_iter()
         .enumerate()
         .with_min_len(4096)
-        .map(|(j, &(_, r))| {
+        .map(|(j, &(row, r))| {
             let d = [0, 1, 2].map(|i| (r.end[i] - origin[i]).abs());
             let dominant = if d[0] >= d[1] && d[0] >= d[2] {
                 0
@@ -98,11 +107,11 @@ pub(super) fn discretize(
             };
             let mut cell = 0_u128;
             let mut packed = u128::from(!r.hit);
-            for i in 0..3 {
+            for (i, &k) in group_key(row, &r).iter().enumerate() {
                 // floor(2 p / vs) - 2 key is 0 or 1: which half of the voxel the point is in.
                 let half = (r.end[i] * inv2).floor() - 2.0 * f64::from(r.key_end[i]);
-                cell |= u128::from(i != dominant && half >= 1.0) << i;
-                packed = (packed << 32) | u128::from((i64::from(r.key_end[i]) + bias) as u32);
+                cell |= u128::from(!whole_voxels && i != dominant && half >= 1.0) << i;
+                packed = (packed << 32) | u128::from((i64::from(k) + bias) as u32);
             }
             // Positions in `rays` follow the rows.
             ((packed << 3) | cell, j)
@@ -156,15 +165,77 @@ pub(super) fn discretize(
                 }),
             }
         }
-        let n_f = n as f64;
-        cast.push((
-            row,
-            Ray {
-                end: sum.map(|s| s / n_f),
+        let ray = match per_voxel {
+            None => Ray {
+                end: sum.map(|s| s / n as f64),
                 key_end: key,
                 hit: first_ray.hit,
             },
-        ));
+            Some(pv) => per_voxel_ray(
+                group_key(row, &first_ray),
+                &first_ray,
+                origin,
+                voxel_size,
+                pv.max_range_m,
+            ),
+        };
+        cast.push((row, ray));
     }
     (hits, cast)
+}
+
+/// What the per-voxel rule of [`discretize`] needs besides the rays: the raw points (by row)
+/// and the maximum range the rays were cut at.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PerVoxel<'a> {
+    pub(super) points: &'a [[f64; 3]],
+    pub(super) max_range_m: Option<f64>,
+}
+
+/// The voxel a ray is grouped by in [`discretize`]: its end's, or for a truncated ray of the
+/// per-voxel rule its raw point's (its end's when that key is out of range).
+fn group_key(per_voxel: Option<PerVoxel<'_>>, voxel_size: f64, row: usize, r: &Ray) -> VoxelKey {
+    match per_voxel {
+        Some(pv) if !r.hit => pv
+            .points
+            .get(row)
+            .and_then(|&p| key_of_point(p, voxel_size))
+            .unwrap_or(r.key_end),
+        _ => r.key_end,
+    }
+}
+
+/// The ray of the per-voxel rule for the group of voxel `key` whose first ray is `first`: to
+/// the voxel's centre for hits; for truncated rays aimed at the centre of the raw points'
+/// voxel and cut at `max_range_m` (a miss ray: its end voxel is not marked), or `first` when
+/// that centre is within the range (a voxel that straddles the range: OctoMap would mark the
+/// centre occupied, this map has no raw hit there) or the cut point's key is out of range.
+fn per_voxel_ray(
+    key: VoxelKey,
+    first: &Ray,
+    origin: [f64; 3],
+    voxel_size: f64,
+    max_range_m: Option<f64>,
+) -> Ray {
+    let centre = key.map(|k| (f64::from(k) + 0.5) * voxel_size);
+    if first.hit {
+        return Ray {
+            end: centre,
+            key_end: key,
+            hit: true,
+        };
+    }
+    let d = [0, 1, 2].map(|i| centre[i] - origin[i]);
+    let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    let cut = max_range_m
+        .filter(|&r| length > r)
+        .map(|r| [0, 1, 2].map(|i| origin[i] + d[i] * (r / length)));
+    match cut.and_then(|end| key_of_point(end, voxel_size).map(|k| (end, k))) {
+        Some((end, key_end)) => Ray {
+            end,
+            key_end,
+            hit: false,
+        },
+        None => *first,
+    }
 }

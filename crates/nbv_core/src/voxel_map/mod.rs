@@ -147,6 +147,20 @@ pub type VoxelKey = [i32; 3];
 /// Largest allowed `|key|` on any axis (2^30), so traversal arithmetic never overflows.
 pub const KEY_LIMIT: i32 = 1 << 30;
 
+/// The key `floor(point / voxel_size_m)` of a point ([`VoxelMap::key_of`]), or `None` when
+/// it would be outside `±KEY_LIMIT` (or a coordinate is not finite).
+pub(crate) fn key_of_point(point: [f64; 3], voxel_size_m: f64) -> Option<VoxelKey> {
+    let mut key = [0_i32; 3];
+    for (k, &c) in key.iter_mut().zip(point.iter()) {
+        let f = (c / voxel_size_m).floor();
+        if !(f >= -f64::from(KEY_LIMIT) && f <= f64::from(KEY_LIMIT)) {
+            return None;
+        }
+        *k = f as i32;
+    }
+    Some(key)
+}
+
 /// The state of a voxel (or of the voxel containing a point).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(i8)]
@@ -263,15 +277,7 @@ impl VoxelMap {
     /// The key of the voxel that contains `point`, or `None` when a coordinate is not finite or
     /// the key would be outside `±KEY_LIMIT`.
     pub fn key_of(&self, point: [f64; 3]) -> Option<VoxelKey> {
-        let mut key = [0_i32; 3];
-        for (k, &c) in key.iter_mut().zip(point.iter()) {
-            let f = (c / self.params.voxel_size_m).floor();
-            if !(f >= -f64::from(KEY_LIMIT) && f <= f64::from(KEY_LIMIT)) {
-                return None;
-            }
-            *k = f as i32;
-        }
-        Some(key)
+        key_of_point(point, self.params.voxel_size_m)
     }
 
     /// The centre of the voxel with the given key, in metres.

@@ -30,6 +30,12 @@ pub enum RayMode {
     Grouped,
     /// One ray per raw point, exactly as OctoMap's (non-discretized) `insertPointCloud`.
     PerPoint,
+    /// One ray per distinct endpoint voxel, aimed at the voxel's centre: OctoMap's
+    /// `insertPointCloud(..., discretize=true)` rule (its `computeDiscreteUpdate`), which the
+    /// same-rays comparison with OctoMap's fast mode needs; truncated rays are grouped by the
+    /// voxel of their cut point and aimed at its centre (OctoMap discretizes before it cuts, so
+    /// the two differ only for points beyond `max_range_m`).
+    PerVoxel,
 }
 
 /// The map's parameters; [`Default`] gives OctoMap's defaults at 1 cm.

@@ -228,6 +228,37 @@ fn grouped_mode_equals_per_point_mode_with_one_point_per_voxel() {
 }
 
 #[test]
+fn per_voxel_mode_casts_the_rays_of_the_voxel_centres_and_keeps_every_hit() {
+    // The miss set of the per-voxel rule is the per-point rule's on the cloud of the distinct
+    // endpoint voxels' centres (OctoMap's discretize), cut at the range the same way; hits,
+    // counts and means come from the raw points, as in the per-point rule.
+    let pts = fan(120);
+    let o = [0.0013, -0.0021, 0.0007];
+    for r in [None, Some(0.35)] {
+        let mut raw = map(0.01);
+        raw.insert_scan_with(&pts, o, r, RayMode::PerPoint).unwrap();
+        let mut pv = map(0.01);
+        pv.insert_scan_with(&pts, o, r, RayMode::PerVoxel).unwrap();
+        let mut keys: Vec<VoxelKey> = pts.iter().map(|p| pv.key_of(*p).unwrap()).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let centres: Vec<[f64; 3]> = keys.iter().map(|&k| pv.center_of(k)).collect();
+        let mut want = map(0.01);
+        want.insert_scan_with(&centres, o, r, RayMode::PerPoint)
+            .unwrap();
+        let occupied: Vec<VoxelKey> = raw.occupied().iter().map(|v| v.key).collect();
+        let free_want: Vec<VoxelKey> = want
+            .free_keys()
+            .into_iter()
+            .filter(|k| occupied.binary_search(k).is_err())
+            .collect();
+        assert!(!free_want.is_empty());
+        assert_eq!(pv.free_keys(), free_want, "max range {r:?}");
+        assert_eq!(pv.occupied(), raw.occupied());
+    }
+}
+
+#[test]
 fn grouped_mode_truncates_by_the_cut_voxel() {
     let pts = fan(60);
     let mut m = map(0.01);
@@ -296,7 +327,7 @@ fn labelled_fan(n: u32) -> (Vec<[f64; 3]>, Vec<Label>) {
 fn labels_never_change_the_occupancy() {
     let (pts, labels) = labelled_fan(80);
     let o = [0.001, 0.002, 0.003];
-    for mode in [RayMode::Grouped, RayMode::PerPoint] {
+    for mode in [RayMode::Grouped, RayMode::PerPoint, RayMode::PerVoxel] {
         let mut a = map(0.01);
         a.insert_scan_with(&pts, o, Some(0.9), mode).unwrap();
         let mut b = map(0.01);
@@ -319,7 +350,7 @@ fn labels_never_change_the_occupancy() {
 #[test]
 fn class_counts_are_the_labels_of_the_points_in_each_voxel() {
     let (pts, labels) = labelled_fan(80);
-    for mode in [RayMode::Grouped, RayMode::PerPoint] {
+    for mode in [RayMode::Grouped, RayMode::PerPoint, RayMode::PerVoxel] {
         let mut m = map(0.01);
         m.insert_scan_labelled(&pts, Some(&labels), [0.0; 3], None, mode)
             .unwrap();
@@ -810,7 +841,7 @@ fn grouping_keeps_apart_the_end_keys_at_the_two_edges_of_the_key_range() {
         hit: true,
     };
     let rays = [(0, ray([0, KEY_LIMIT, 0])), (1, ray([1, -KEY_LIMIT, 0]))];
-    let (hits, cast) = super::grouping::discretize(&rays, [0.0, 0.0, 0.0], 1.0, None);
+    let (hits, cast) = super::grouping::discretize(&rays, [0.0, 0.0, 0.0], 1.0, None, None);
     assert_eq!(edge, 1_073_741_824.0);
     assert_eq!(hits.len(), 2);
     assert_eq!(cast.len(), 2);

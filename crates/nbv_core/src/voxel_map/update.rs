@@ -4,7 +4,7 @@ use rayon::prelude::*;
 use std::hash::{BuildHasher, BuildHasherDefault};
 
 use super::bitset::{set_bit, BitCursor, BitIter, KeyBox, DENSE_MAX_CELLS};
-use super::grouping::{discretize, group_hits, HitGroup};
+use super::grouping::{discretize, group_hits, HitGroup, PerVoxel};
 use super::hash::{KeyHasher, KeySet};
 use super::labels::{add_counts, ClassCounts, Label, N_CLASSES};
 use super::{ray, Cell, EndpointStats, RayMode, VoxelKey, VoxelMap, KEY_LIMIT, NO_STATS};
@@ -214,15 +214,9 @@ impl VoxelMap {
             min: bbox_min,
             dims: [0, 1, 2].map(|i| (i64::from(bbox_max[i]) - i64::from(bbox_min[i]) + 1) as u64),
         };
-        // The scan touches at most min(sum of path lengths, cells of the key box) voxels. When
-        // that fits, the walk cannot exceed the limit; otherwise the walk itself stops at it.
-        let upper = path_sum.min(kbox.cells().unwrap_or(u64::MAX));
-        let walk_limit =
-            if (self.cells.len() as u64).saturating_add(upper) <= self.params.max_voxels {
-                None
-            } else {
-                Some(self.params.max_voxels)
-            };
+        // When every voxel the scan can touch fits, the walk cannot exceed the limit; otherwise
+        // the walk itself stops at it.
+        let walk_limit = self.walk_limit(&kbox, path_sum);
         let (hits, misses) = match mode {
             RayMode::PerPoint => {
                 let mut hit_rows: Vec<(VoxelKey, usize)> = rays
@@ -235,9 +229,22 @@ impl VoxelMap {
                 let misses = self.miss_keys(&rays, origin, key_origin, &kbox, walk_limit)?;
                 (hits, misses)
             }
-            RayMode::Grouped => {
-                let (hits, cast) = discretize(&rays, origin, self.params.voxel_size_m, labels);
-                let misses = self.miss_keys(&cast, origin, key_origin, &kbox, walk_limit)?;
+            RayMode::Grouped | RayMode::PerVoxel => {
+                let per_voxel = (mode == RayMode::PerVoxel).then_some(PerVoxel {
+                    points: points_in_world,
+                    max_range_m,
+                });
+                let (hits, cast) =
+                    discretize(&rays, origin, self.params.voxel_size_m, labels, per_voxel);
+                let misses = if per_voxel.is_some() {
+                    // the per-voxel rule's truncated rays end near, not at, the raw cut points:
+                    // the key box and the path bound from its own rays
+                    let (kbox, path_sum) = bounds_of(&cast, key_origin);
+                    let limit = self.walk_limit(&kbox, path_sum);
+                    self.miss_keys(&cast, origin, key_origin, &kbox, limit)?
+                } else {
+                    self.miss_keys(&cast, origin, key_origin, &kbox, walk_limit)?
+                };
                 (hits, misses)
             }
         };
@@ -247,6 +254,17 @@ impl VoxelMap {
         stats.n_hit_voxels = hits.len() as u64;
         stats.n_miss_voxels = misses.len() as u64;
         Ok(stats)
+    }
+
+    /// The limit the walk of a scan must enforce itself: none when even "every voxel the rays
+    /// can touch (at most min(sum of path lengths, cells of the key box)) is new" fits.
+    fn walk_limit(&self, kbox: &KeyBox, path_sum: u64) -> Option<u64> {
+        let upper = path_sum.min(kbox.cells().unwrap_or(u64::MAX));
+        if (self.cells.len() as u64).saturating_add(upper) <= self.params.max_voxels {
+            None
+        } else {
+            Some(self.params.max_voxels)
+        }
     }
 
     /// Checks the voxel limit, then applies the scan's miss and hit updates in key order.
@@ -516,6 +534,24 @@ pub(super) fn hash_ordered(keys: &[VoxelKey], capacity: usize) -> Vec<VoxelKey> 
         }
     }
     out
+}
+
+/// The key box of `rays`' ends and `origin`, and the sum of their path lengths.
+fn bounds_of(rays: &[(usize, Ray)], origin: VoxelKey) -> (KeyBox, u64) {
+    let (mut lo, mut hi) = (origin, origin);
+    let mut path_sum = 0_u64;
+    for (_, r) in rays {
+        for i in 0..3 {
+            lo[i] = lo[i].min(r.key_end[i]);
+            hi[i] = hi[i].max(r.key_end[i]);
+        }
+        path_sum = path_sum.saturating_add(ray::voxels_on_path(origin, r.key_end));
+    }
+    let kbox = KeyBox {
+        min: lo,
+        dims: [0, 1, 2].map(|i| (i64::from(hi[i]) - i64::from(lo[i]) + 1) as u64),
+    };
+    (kbox, path_sum)
 }
 
 /// `misses` minus the hit keys; both sorted.
