@@ -25,7 +25,9 @@ fn f64_at(data: &[u8], at: usize) -> f64 {
 
 fuzz_target!(|data: &[u8]| {
     let opts = data.first().copied().unwrap_or(0);
-    let mode = if opts & 1 == 0 {
+    let mode = if opts & 0x40 != 0 {
+        RayMode::PerVoxel
+    } else if opts & 1 == 0 {
         RayMode::Grouped
     } else {
         RayMode::PerPoint
