@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::labels::{add_counts, ClassCounts, Label};
+use super::ray::floor_i64;
 use super::update::Ray;
 use super::{key_of_point, VoxelKey, KEY_LIMIT};
 
@@ -90,8 +91,8 @@ pub(super) fn discretize(
     let inv2 = 2.0 / voxel_size;
     let bias = i64::from(KEY_LIMIT);
     // Sort key: truncated flag (bit 99), key + 2^30 per axis (32 bits each: |key| <= 2^30, so
-    // the biased key is in 0..=2^31, one value more than 31 bits hold), cell (3 bits). A stable
-    // sort keeps the rows in order within a group.
+    // the biased key is in 0..=2^31, one value more than 31 bits hold), cell (3 bits); with
+    // the position, the rows stay in order within a group.
     let mut items: Vec<(u128, usize)> = rays
         .par_iter()
         .enumerate()
@@ -108,15 +109,18 @@ pub(super) fn discretize(
             let mut cell = 0_u128;
             let mut packed = u128::from(!r.hit);
             for (i, &k) in group_key(row, &r).iter().enumerate() {
-                // floor(2 p / vs) - 2 key is 0 or 1: which half of the voxel the point is in.
-                let half = (r.end[i] * inv2).floor() - 2.0 * f64::from(r.key_end[i]);
-                cell |= u128::from(!whole_voxels && i != dominant && half >= 1.0) << i;
+                // floor(2 p / vs) - 2 key is 0 or 1: which half of the voxel the point is in
+                // (floor_i64: no libm call, the same integer).
+                let half = floor_i64(r.end[i] * inv2) - 2 * i64::from(r.key_end[i]);
+                cell |= u128::from(!whole_voxels && i != dominant && half >= 1) << i;
                 packed = (packed << 32) | u128::from((i64::from(k) + bias) as u32);
             }
             // Positions in `rays` follow the rows.
             ((packed << 3) | cell, j)
         })
         .collect();
+    // A stable sort (a merge sort that uses the runs of a depth image's row order; faster here
+    // than an unstable sort of the distinct (group, position) pairs).
     items.par_sort_by_key(|&(k, _)| k);
     let mut hits: Vec<HitGroup> = Vec::new();
     let mut cast: Vec<(usize, Ray)> = Vec::new();

@@ -152,11 +152,13 @@ pub const KEY_LIMIT: i32 = 1 << 30;
 pub(crate) fn key_of_point(point: [f64; 3], voxel_size_m: f64) -> Option<VoxelKey> {
     let mut key = [0_i32; 3];
     for (k, &c) in key.iter_mut().zip(point.iter()) {
-        let f = (c / voxel_size_m).floor();
-        if !(f >= -f64::from(KEY_LIMIT) && f <= f64::from(KEY_LIMIT)) {
+        // floor(x) in [-KEY_LIMIT, KEY_LIMIT] exactly when x is in [-KEY_LIMIT, KEY_LIMIT + 1)
+        // (NaN is not); then floor without a libm call
+        let x = c / voxel_size_m;
+        if !(x >= -f64::from(KEY_LIMIT) && x < f64::from(KEY_LIMIT) + 1.0) {
             return None;
         }
-        *k = f as i32;
+        *k = ray::floor_i64(x) as i32;
     }
     Some(key)
 }

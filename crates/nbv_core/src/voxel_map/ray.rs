@@ -240,7 +240,7 @@ impl<F: FnMut(VoxelKey)> Cursor for KeyCursor<F> {
 /// gives that integer exactly as an `f64` to compare with `x`. The result is the same
 /// ([`floor_i64_saturating`] does the rest; a test compares the two).
 #[inline]
-fn floor_i64(x: f64) -> i64 {
+pub(super) fn floor_i64(x: f64) -> i64 {
     /// 1.5 * 2^52: the sum with any |x| < 2^51 lies in [2^52, 2^53), where the ulp is 1.
     const ROUND: f64 = 6_755_399_441_055_744.0;
     if x.abs() < 2_147_482_624.0 {

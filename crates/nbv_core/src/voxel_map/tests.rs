@@ -848,3 +848,52 @@ fn grouping_keeps_apart_the_end_keys_at_the_two_edges_of_the_key_range() {
     let keys: Vec<VoxelKey> = hits.iter().map(|h| h.key).collect();
     assert_eq!(keys, vec![[0, KEY_LIMIT, 0], [1, -KEY_LIMIT, 0]]);
 }
+
+#[test]
+fn keys_are_the_floor_of_coordinate_over_size_in_range_and_none_outside() {
+    // The key rule written with libm's floor, against the map's.
+    let reference = |c: f64, vs: f64| -> Option<i32> {
+        let f = (c / vs).floor();
+        (f >= -f64::from(KEY_LIMIT) && f <= f64::from(KEY_LIMIT)).then_some(f as i32)
+    };
+    let limit = f64::from(KEY_LIMIT);
+    let mut xs = vec![
+        0.0,
+        -0.0,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::MAX,
+        f64::MIN,
+        f64::MIN_POSITIVE,
+        -f64::MIN_POSITIVE,
+    ];
+    for base in [
+        0.0,
+        1.0,
+        0.5,
+        123.0,
+        limit,
+        limit + 1.0,
+        -limit,
+        -limit - 1.0,
+    ] {
+        for sign in [1.0, -1.0] {
+            let x: f64 = sign * base;
+            xs.extend([x, x.next_up(), x.next_down()]);
+        }
+    }
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    xs.extend((0..2000).map(|_| rng.gen_range(-2.2e9_f64..2.2e9)));
+    xs.extend((0..2000).map(|_| f64::from_bits(rng.gen::<u64>())));
+    for vs in [1.0, 0.01, 0.005, 3.0e-4] {
+        for &x in &xs {
+            // the coordinate whose quotient is x (or close to it)
+            let c = x * vs;
+            let p = [c, 0.0, 0.0];
+            let got = super::key_of_point(p, vs).map(|k| k[0]);
+            assert_eq!(got, reference(c, vs), "c = {c:e}, vs = {vs}");
+        }
+    }
+}
