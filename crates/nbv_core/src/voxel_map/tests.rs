@@ -883,10 +883,9 @@ fn keys_are_the_floor_of_coordinate_over_size_in_range_and_none_outside() {
             xs.extend([x, x.next_up(), x.next_down()]);
         }
     }
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    xs.extend((0..2000).map(|_| rng.gen_range(-2.2e9_f64..2.2e9)));
-    xs.extend((0..2000).map(|_| f64::from_bits(rng.gen::<u64>())));
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+    xs.extend((0..2000).map(|_| rand::Rng::gen_range(&mut rng, -2.2e9_f64..2.2e9)));
+    xs.extend((0..2000).map(|_| f64::from_bits(rand::Rng::gen::<u64>(&mut rng))));
     for vs in [1.0, 0.01, 0.005, 3.0e-4] {
         for &x in &xs {
             // the coordinate whose quotient is x (or close to it)
