@@ -1864,7 +1864,20 @@ mod tests {
             spheres: &apples,
             ..WorldSpec::default()
         });
-        let targets = [
+        for t in path_targets() {
+            let step = 0.25_f64.to_radians();
+            let rows = interpolate(&[HOME, t], step).unwrap();
+            let pointwise = rows.iter().all(|q| c.is_valid(q));
+            assert_eq!(c.path_is_valid(&HOME, &t, step).unwrap(), pointwise);
+            let first = c.first_invalid_on_path(&[HOME, t], step).unwrap();
+            assert_eq!(first, rows.iter().position(|q| !c.is_valid(q)));
+        }
+    }
+
+    /// Goals of straight paths from `HOME`: three far-off ones and a pan of the shoulder (the
+    /// last).
+    fn path_targets() -> [[f64; N_JOINTS]; 4] {
+        [
             [1.6, -1.8, 1.3, 0.6, 0.5, -3.0],
             [0.2, -1.0, 0.5, 0.3, 1.2, 0.0],
             [2.5, -2.5, 2.0, 1.5, -0.5, -2.0],
@@ -1876,27 +1889,12 @@ mod tests {
                 HOME[4],
                 HOME[5],
             ],
-        ];
-        for t in targets {
-            let step = 0.25_f64.to_radians();
-            let rows = interpolate(&[HOME, t], step).unwrap();
-            let pointwise = rows.iter().all(|q| c.is_valid(q));
-            assert_eq!(c.path_is_valid(&HOME, &t, step).unwrap(), pointwise);
-            let first = c.first_invalid_on_path(&[HOME, t], step).unwrap();
-            assert_eq!(first, rows.iter().position(|q| !c.is_valid(q)));
-        }
+        ]
     }
 
     #[test]
     fn the_bisecting_motion_check_checks_the_states_between_in_order_until_one_collides() {
-        let pan = [
-            HOME[0] - 1.5,
-            HOME[1] + 0.6,
-            HOME[2],
-            HOME[3],
-            HOME[4],
-            HOME[5],
-        ];
+        let pan = path_targets()[3];
         // a sphere where the camera passes halfway through the pan: that motion is blocked
         let halfway: [f64; N_JOINTS] = std::array::from_fn(|k| 0.5 * (HOME[k] + pan[k]));
         let camera = ur5e_arm()
@@ -1914,12 +1912,7 @@ mod tests {
             ..WorldSpec::default()
         });
         let mut n_blocked = 0;
-        for t in [
-            [1.6, -1.8, 1.3, 0.6, 0.5, -3.0],
-            [0.2, -1.0, 0.5, 0.3, 1.2, 0.0],
-            [2.5, -2.5, 2.0, 1.5, -0.5, -2.0],
-            pan,
-        ] {
+        for t in path_targets() {
             for n in [0_u64, 1, 2, 3, 7, 64, 301] {
                 let states: Vec<[f64; N_JOINTS]> = (1..n.max(1))
                     .map(|j| {

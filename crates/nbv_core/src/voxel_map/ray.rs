@@ -339,17 +339,21 @@ pub(crate) fn slab_walk_with(
         // others, so each of them steps at most once here, except through rounding at the
         // ends (then the general loop below).
         let (move_b, move_c) = (kb != kb_out, kc != kc_out);
+        // one step along b (or else c), then the voxel there is on the path
+        let mut step_minor = |on_b: bool, kb: &mut i32, kc: &mut i32| {
+            if on_b {
+                *kb += step_b;
+                cursor.step(b, step_b);
+            } else {
+                *kc += step_c;
+                cursor.step(c, step_c);
+            }
+            cursor.visit();
+        };
         if move_b | move_c {
             let single = (kb_out - kb).unsigned_abs() <= 1 && (kc_out - kc).unsigned_abs() <= 1;
             if single && !(move_b & move_c) {
-                if move_b {
-                    kb += step_b;
-                    cursor.step(b, step_b);
-                } else {
-                    kc += step_c;
-                    cursor.step(c, step_c);
-                }
-                cursor.visit();
+                step_minor(move_b, &mut kb, &mut kc);
             } else {
                 // Cross whichever boundary comes first.
                 while kb != kb_out || kc != kc_out {
@@ -364,14 +368,7 @@ pub(crate) fn slab_walk_with(
                             (f64::from(kc + i32::from(step_c > 0)) * voxel_size - start[c]) / d[c];
                         sb < sc
                     };
-                    if step_on_b {
-                        kb += step_b;
-                        cursor.step(b, step_b);
-                    } else {
-                        kc += step_c;
-                        cursor.step(c, step_c);
-                    }
-                    cursor.visit();
+                    step_minor(step_on_b, &mut kb, &mut kc);
                 }
             }
         }
@@ -381,6 +378,20 @@ pub(crate) fn slab_walk_with(
     }
     true
 }
+
+/// Zeros, NaN, infinities and the extreme finite values: inputs every numeric edge test tries.
+#[cfg(test)]
+pub(super) const SPECIAL_F64: [f64; 9] = [
+    0.0,
+    -0.0,
+    f64::NAN,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::MAX,
+    f64::MIN,
+    f64::MIN_POSITIVE,
+    -f64::MIN_POSITIVE,
+];
 
 #[cfg(test)]
 mod slab_tests {
@@ -395,19 +406,8 @@ mod slab_tests {
     /// integers and halves (ties), around the fast path's bound, and for any bit pattern.
     #[test]
     fn floor_fast_path_equals_the_saturating_floor() {
-        let mut xs = vec![
-            0.0,
-            -0.0,
-            f64::NAN,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::MAX,
-            f64::MIN,
-            f64::MIN_POSITIVE,
-            -f64::MIN_POSITIVE,
-            1e300,
-            -1e300,
-        ];
+        let mut xs = SPECIAL_F64.to_vec();
+        xs.extend([1e300, -1e300]);
         for k in [
             0_i64,
             1,

@@ -857,17 +857,7 @@ fn keys_are_the_floor_of_coordinate_over_size_in_range_and_none_outside() {
         (f >= -f64::from(KEY_LIMIT) && f <= f64::from(KEY_LIMIT)).then_some(f as i32)
     };
     let limit = f64::from(KEY_LIMIT);
-    let mut xs = vec![
-        0.0,
-        -0.0,
-        f64::NAN,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::MAX,
-        f64::MIN,
-        f64::MIN_POSITIVE,
-        -f64::MIN_POSITIVE,
-    ];
+    let mut xs = super::ray::SPECIAL_F64.to_vec();
     for base in [
         0.0,
         1.0,
