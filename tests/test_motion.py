@@ -354,7 +354,21 @@ def test_plans_with_the_core_motion_check_equal_plans_with_ompls(
     q_a, q_b = _pan_move(robot)
     mid_cam = robot.world_from_camera((q_a + q_b) / 2)[:3, 3]
     checker = CollisionChecker(client, robot, apples=[(mid_cam, 0.05)])
-    core = [plan_motion(robot, checker, q_a, q_b, seed=s) for s in (3, 4)]
+    calls: list[int] = []
+    real = motion._core_motion_validator
+
+    def spying(ob: object) -> object:
+        class Spy(real(ob)):  # type: ignore[misc]
+            def checkMotion(self, *states: object) -> bool:  # noqa: N802
+                calls.append(1)
+                return bool(super().checkMotion(*states))
+
+        return Spy
+
+    with monkeypatch.context() as patch:
+        patch.setattr(motion, "_core_motion_validator", spying)
+        core = [plan_motion(robot, checker, q_a, q_b, seed=s) for s in (3, 4)]
+    assert len(calls) > 10  # the searches checked their motions in the core
     monkeypatch.setattr(motion, "_install_motion_validator", lambda *_: None)
     default = [plan_motion(robot, checker, q_a, q_b, seed=s) for s in (3, 4)]
     for c, d in zip(core, default, strict=True):
