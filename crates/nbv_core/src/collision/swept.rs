@@ -142,13 +142,8 @@ impl SweptVoxels {
             self.step_rad,
             self.box_margin_m,
         )?;
-        let half = self.cube_m / 2.0;
-        let near: Vec<u32> = (0..self.centres.len() as u32)
-            .filter(|&i| !self.swept[i as usize] && path.reaches(&self.centres[i as usize], half))
-            .collect();
-        let touched = self.touched(&near, &path.waypoints)?;
-        for i in touched {
-            self.swept[i as usize] = true;
+        for i in self.swept_among(&self.centres, |i| self.swept[i], &path)? {
+            self.swept[i] = true;
         }
         self.paths.push(path);
         Ok(())
@@ -205,15 +200,10 @@ impl SweptVoxels {
                 })
             })
             .collect();
-        let half = self.cube_m / 2.0;
         let mut fresh_swept = vec![false; fresh.len()];
         for path in &self.paths {
-            let near: Vec<usize> = (0..fresh.len())
-                .filter(|&j| !fresh_swept[j] && path.reaches(&fresh[j], half))
-                .collect();
-            let rows: Vec<Point3<f64>> = near.iter().map(|&j| fresh[j]).collect();
-            for r in self.touched_among(&rows, &path.waypoints)? {
-                fresh_swept[near[r]] = true;
+            for j in self.swept_among(&fresh, |j| fresh_swept[j], path)? {
+                fresh_swept[j] = true;
             }
         }
         let swept_at = |id: u32| match id.checked_sub(first) {
@@ -222,12 +212,8 @@ impl SweptVoxels {
         };
         let mut drop: Vec<bool> = ids.iter().map(|&i| swept_at(i)).collect();
         if let Some(here) = here {
-            let near: Vec<usize> = (0..centres.len())
-                .filter(|&row| !drop[row] && here.reaches(&centres[row], half))
-                .collect();
-            let rows: Vec<Point3<f64>> = near.iter().map(|&r| centres[r]).collect();
-            for j in self.touched_among(&rows, &here.waypoints)? {
-                drop[near[j]] = true;
+            for row in self.swept_among(centres, |row| drop[row], &here)? {
+                drop[row] = true;
             }
         }
         // every check passed: register the new centres
@@ -237,13 +223,23 @@ impl SweptVoxels {
         Ok(drop)
     }
 
-    /// The registered voxels of `ids` the arm intersects on `path`.
-    fn touched(&self, ids: &[u32], path: &[[f64; N_JOINTS]]) -> Result<Vec<u32>> {
-        let centres: Vec<Point3<f64>> = ids.iter().map(|&i| self.centres[i as usize]).collect();
+    /// Indices of `centres` whose cubes the arm intersects on `path`, leaving out those
+    /// `done` says are known already and, before any check, those out of the path's boxes.
+    fn swept_among(
+        &self,
+        centres: &[Point3<f64>],
+        done: impl Fn(usize) -> bool,
+        path: &SweptPath,
+    ) -> Result<Vec<usize>> {
+        let half = self.cube_m / 2.0;
+        let near: Vec<usize> = (0..centres.len())
+            .filter(|&i| !done(i) && path.reaches(&centres[i], half))
+            .collect();
+        let rows: Vec<Point3<f64>> = near.iter().map(|&i| centres[i]).collect();
         Ok(self
-            .touched_among(&centres, path)?
+            .touched_among(&rows, &path.waypoints)?
             .into_iter()
-            .map(|j| ids[j])
+            .map(|j| near[j])
             .collect())
     }
 

@@ -87,7 +87,7 @@ pub(super) fn discretize(
     per_voxel: Option<PerVoxel<'_>>,
 ) -> (Vec<HitGroup>, Vec<(usize, Ray)>) {
     let whole_voxels = per_voxel.is_some();
-    let group_key = |row: usize, r: &Ray| group_key(per_voxel, voxel_size, row, r);
+    let key_of_group = |row: usize, r: &Ray| group_key(per_voxel, voxel_size, row, r);
     let inv2 = 2.0 / voxel_size;
     let bias = i64::from(KEY_LIMIT);
     // Sort key: truncated flag (bit 99), key + 2^30 per axis (32 bits each: |key| <= 2^30, so
@@ -108,7 +108,7 @@ pub(super) fn discretize(
             };
             let mut cell = 0_u128;
             let mut packed = u128::from(!r.hit);
-            for (i, &k) in group_key(row, &r).iter().enumerate() {
+            for (i, &k) in key_of_group(row, &r).iter().enumerate() {
                 // floor(2 p / vs) - 2 key is 0 or 1: which half of the voxel the point is in
                 // (floor_i64: no libm call, the same integer).
                 let half = floor_i64(r.end[i] * inv2) - 2 * i64::from(r.key_end[i]);
@@ -176,7 +176,7 @@ pub(super) fn discretize(
                 hit: first_ray.hit,
             },
             Some(pv) => per_voxel_ray(
-                group_key(row, &first_ray),
+                key_of_group(row, &first_ray),
                 &first_ray,
                 origin,
                 voxel_size,
