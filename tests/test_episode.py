@@ -585,6 +585,14 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
     assert isinstance(larger, PerceivedObstacles)
     assert isinstance(smaller, PerceivedObstacles)
     assert len(larger.voxel_centers_in_world) > len(smaller.voxel_centers_in_world)
+    # the obstacles change only with a scan: the attempts between two scans get the same
+    # object per margin (request 5, the next view after move 3 failed in both margins, is
+    # planned against request 3's), a scan gives new ones (request 2 after move 1's scan)
+    against = world.planned_against
+    assert against[5] is against[3]
+    assert against[4] is not against[3]
+    assert against[2] is not against[0]
+    assert not larger.voxel_centers_in_world.flags.writeable
     assert (result.views[1].times.ik_ms, result.views[1].times.motion_ms) == (3.5, 3.0)
     assert len(planner.unreachable) == 1
     assert result.views[3].to_json()["planning_margin_m"] == 0.15

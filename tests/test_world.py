@@ -6,6 +6,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from applenbv.protocols import PerceivedObstacles
 from applenbv.world import (
     CameraConfig,
     Scan,
@@ -14,6 +15,7 @@ from applenbv.world import (
     generate_scene,
     seed_scene,
 )
+from applenbv.world.robot.collision import PerceivedWorld
 
 
 def _nearest_apple(points: np.ndarray, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +134,51 @@ def test_unreachable_move_fails_with_a_reason_and_does_not_move() -> None:
         result = world.move_camera_to(inside, rotation)
         assert not result.success
         np.testing.assert_array_equal(world.robot.joints(), q0)
+
+
+def test_attempts_from_one_pose_against_one_obstacles_object_share_its_checker(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Between two scans an episode plans every attempt against the same PerceivedObstacles
+    object: while the arm stands still the world builds its checker once, and the answers are
+    those of a freshly built one; after a move (new joints, a new swept path) it builds anew."""
+    built: list[object] = []
+    original = PerceivedWorld.checker
+
+    def counting(self: PerceivedWorld, *args: object, **kwargs: object) -> object:
+        checker = original(self, *args, **kwargs)  # type: ignore[arg-type]
+        built.append(checker)
+        return checker
+
+    monkeypatch.setattr(PerceivedWorld, "checker", counting)
+    apple = seed_scene().apples[0]
+    inside = np.array(apple.center)
+
+    def obstacles() -> PerceivedObstacles:
+        return PerceivedObstacles(
+            voxel_centers_in_world=np.array([[0.5, 0.3, 0.2]]),
+            voxel_size_m=0.01,
+            sphere_centers_in_world=inside.reshape(1, 3),
+            sphere_radii_m=np.array([apple.radius + 0.02]),
+        )
+
+    seen = obstacles()
+    with World(seed_scene(), camera=CameraConfig(width=64, height=48)) as world:
+        _, rotation = world.camera_pose()
+        first = world.move_camera_to(inside, rotation, planning_world=seen)
+        again = world.move_camera_to(inside, rotation, planning_world=seen)
+        assert not first.success
+        assert again.reason == first.reason
+        assert len(built) == 1
+        fresh = world.move_camera_to(inside, rotation, planning_world=obstacles())
+        assert len(built) == 2
+        assert fresh.reason == first.reason
+        target = np.array([0.40, -0.15, 0.60])
+        moved = world.move_camera_to(target, rotation, planning_world=seen, planning_checks=200_000)
+        assert moved.success, moved.reason
+        world.move_camera_to(inside, rotation, planning_world=seen)
+        assert len(built) == 3
+        assert built[2] is not built[0]
 
 
 def test_bad_arguments_and_closed_world() -> None:

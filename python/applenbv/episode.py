@@ -46,7 +46,7 @@ from applenbv.planners.base import (
     planner_config_type,
     planner_needs_ground_truth,
 )
-from applenbv.protocols import MoveLike, ScanLike, WorldLike
+from applenbv.protocols import MoveLike, PerceivedObstacles, ScanLike, WorldLike
 from applenbv.records import STAGES, StageTimes, ViewRecord
 from applenbv.truth import GroundTruth
 
@@ -358,6 +358,11 @@ class _Runner:
         self.views: list[ViewRecord] = []
         self.images: list[npt.NDArray[np.uint8]] = []
         self.n_moves = 0
+        # The perceived obstacles of the current map per (canopy margin, voxel padding): the
+        # map and the fitted spheres change only with a scan, so the attempts between two
+        # scans (failed moves, then the next view) plan against one object, which also lets
+        # the world keep the checker it built from it (cleared by _scan_and_record).
+        self._obstacles: dict[tuple[float | None, float], PerceivedObstacles] = {}
 
     def run(self) -> EpisodeResult:
         position, rotation = self.world.camera_pose()
@@ -425,9 +430,7 @@ class _Runner:
         for margin in margins:
             obstacles_start = time.perf_counter()
             obstacles = (
-                self.estimator.perceived_obstacles(
-                    unknown_margin_m=margin, voxel_padding_m=safety.voxel_padding_m
-                )
+                self._perceived_obstacles(margin, safety.voxel_padding_m)
                 if self.cfg.planning_world == "perceived"
                 else None
             )
@@ -447,6 +450,17 @@ class _Runner:
                 break
         return move, margin
 
+    def _perceived_obstacles(self, margin: float | None, padding_m: float) -> PerceivedObstacles:
+        """The estimator's perceived obstacles with unseen-canopy margin ``margin`` and voxel
+        padding ``padding_m``, built once per scan (the same object until the next one)."""
+        obstacles = self._obstacles.get((margin, padding_m))
+        if obstacles is None:
+            obstacles = self.estimator.perceived_obstacles(
+                unknown_margin_m=margin, voxel_padding_m=padding_m
+            )
+            self._obstacles[(margin, padding_m)] = obstacles
+        return obstacles
+
     def _scan_and_record(
         self,
         request: ViewRequest,
@@ -463,6 +477,7 @@ class _Runner:
         times["render_ms"] = 1000.0 * (perceive_start - render_start)
         times["perception_ms"] = 1000.0 * (time.perf_counter() - perceive_start)
         update = self.estimator.add_scan(scan)
+        self._obstacles.clear()
         times["integration_ms"] = update.integration_ms
         times["fitting_ms"] = update.fitting_ms
         if self.cfg.keep_images:

@@ -380,7 +380,7 @@ class Estimator:
         -------
         PerceivedObstacles
             Every occupied voxel of the map (then the unseen canopy cells) and every fitted
-            sphere, padded.
+            sphere, padded; its arrays are read-only.
 
         Raises
         ------
@@ -397,14 +397,15 @@ class Estimator:
         if unknown_margin_m is not None:
             unknown = unknown_canopy_centers(self._map, unknown_margin_m)  # checks the margin
             voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
+        centres = np.array([s.center for s in self._spheres], dtype=np.float64).reshape(-1, 3)
+        radii = np.array([s.radius for s in self._spheres], dtype=np.float64) + padding_m
+        for array in (voxels, centres, radii):
+            array.flags.writeable = False  # a value: an episode plans several attempts with it
         return PerceivedObstacles(
             voxel_centers_in_world=voxels,
             voxel_size_m=float(self._map.voxel_size_m) + 2.0 * voxel_padding_m,
-            sphere_centers_in_world=np.array(
-                [s.center for s in self._spheres], dtype=np.float64
-            ).reshape(-1, 3),
-            sphere_radii_m=np.array([s.radius for s in self._spheres], dtype=np.float64)
-            + padding_m,
+            sphere_centers_in_world=centres,
+            sphere_radii_m=radii,
         )
 
     def mark_unreachable(self, view: ViewRequest) -> None:

@@ -57,6 +57,7 @@ from applenbv.world.robot import CollisionChecker, UR5e, plan_motion, solve_ik
 from applenbv.world.robot.collision import (
     TRUE_CHECK_STEP_RAD,
     PerceivedWorld,
+    swept_space,
     true_contact_checker,
 )
 from applenbv.world.robot.motion import check_budget
@@ -73,6 +74,9 @@ APPLE_PADDING_M = 0.02
 #: take on this project's 2-core machine, so that the budget, not the load, ends a search.
 BUDGETED_PLANNING_CAP_S = 60.0
 _GROUND_HALF_SIZE_M = 2.0
+#: Checkers :meth:`World.move_camera_to` keeps while the arm stands still (built from the
+#: obstacles objects of the last attempts: one per canopy margin an episode plans with).
+_PLANNING_CACHE = 4
 _GROUND_HALF_THICKNESS_M = 0.01
 _GROUND_RGBA = (0.55, 0.55, 0.55, 1.0)
 
@@ -223,6 +227,12 @@ class World:
         self.seed = seed
         self._rng = np.random.default_rng(seed)
         self._n_moves = 0
+        # The checkers built from PerceivedObstacles objects since the arm last moved, with the
+        # state they were built in (joints of the self filter, swept paths): the attempts
+        # between two scans plan against the same obstacles objects, one per canopy margin,
+        # from one start (_planning_checker).
+        self._planning_state: tuple[bytes, int] | None = None
+        self._planning: list[tuple[PerceivedObstacles, CollisionChecker]] = []
         self.client: int = int(p.connect(p.GUI if gui else p.DIRECT))
         if self.client < 0:
             raise RuntimeError("could not connect to PyBullet")
@@ -520,19 +530,8 @@ class World:
         q_start = self.robot.joints()
         obstacles_start = time.perf_counter()
         if isinstance(planning_world, PerceivedObstacles):
-            planning_world = PerceivedWorld(
-                occupied_voxel_centers=planning_world.voxel_centers_in_world,
-                voxel_size_m=planning_world.voxel_size_m,
-                spheres=list(
-                    zip(
-                        planning_world.sphere_centers_in_world.tolist(),
-                        planning_world.sphere_radii_m.tolist(),
-                        strict=True,
-                    )
-                ),
-                padding_m=0.0,  # the obstacles' radii are padded already
-            )
-        if isinstance(planning_world, PerceivedWorld):
+            checker = self._planning_checker(planning_world, q_start)
+        elif isinstance(planning_world, PerceivedWorld):
             checker = planning_world.checker(self.robot, q_start)
         elif planning_world is not None:
             checker = planning_world
@@ -600,6 +599,39 @@ class World:
             obstacles_ms=obstacles_ms,
             contacts_ms=contacts_ms,
         )
+
+    def _planning_checker(
+        self, obstacles: PerceivedObstacles, q_start: NDArray[np.float64]
+    ) -> CollisionChecker:
+        """The perceived checker of ``obstacles`` with the arm at ``q_start``: built as
+        :meth:`PerceivedWorld.checker` does, or the one built before from the same object
+        with the arm at the same joints and the same swept paths (a failed attempt moves
+        nothing, so the next attempts of an episode need no new checker; a checker keeps no
+        state that changes its answers)."""
+        state = (
+            np.ascontiguousarray(q_start, dtype=np.float64).tobytes(),
+            len(swept_space(self.robot)),
+        )
+        if state != self._planning_state:
+            self._planning_state, self._planning = state, []
+        for built_from, built in self._planning:
+            if built_from is obstacles:
+                return built
+        checker = PerceivedWorld(
+            occupied_voxel_centers=obstacles.voxel_centers_in_world,
+            voxel_size_m=obstacles.voxel_size_m,
+            spheres=list(
+                zip(
+                    obstacles.sphere_centers_in_world.tolist(),
+                    obstacles.sphere_radii_m.tolist(),
+                    strict=True,
+                )
+            ),
+            padding_m=0.0,  # the obstacles' radii are padded already
+        ).checker(self.robot, q_start)
+        # a few objects at most (one per canopy margin an episode plans with)
+        self._planning = [*self._planning[-(_PLANNING_CACHE - 1) :], (obstacles, checker)]
+        return checker
 
     def _true_contacts(self, path: NDArray[np.float64]) -> tuple[str, ...]:
         """Apples and branches the arm touches along ``path`` in the true world."""
