@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,7 +59,6 @@ class FakeWorld:
     apples: tuple[Apple, ...]
     fail: set[int] = field(default_factory=set)
     fail_requests: set[int] = field(default_factory=set)
-    fail_budgets: set[int | None] = field(default_factory=set)
     fail_all: bool = False
     truth: GroundTruth | None = None
     collide_on: set[int] = field(default_factory=set)
@@ -114,8 +112,7 @@ class FakeWorld:
         self.n_requests += 1
         self.planned_against.append(planning_world)
         self.budgets.append(planning_checks)
-        failing = n in self.fail or attempt in self.fail_requests
-        if self.fail_all or failing or planning_checks in self.fail_budgets:
+        if self.fail_all or n in self.fail or attempt in self.fail_requests:
             return MoveResult(
                 False, "ik: unreachable (test)", 1.5, 0.0, float("nan"), float("nan"), 0.0
             )
@@ -619,53 +616,6 @@ def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_fall
         for bad in (0, -5, 2.5, True):
             with pytest.raises(ValueError, match=f"MotionSafetyConfig.{name} must be None or"):
                 MotionSafetyConfig(**{name: bad})  # type: ignore[arg-type]
-
-
-def test_fallback_after_views_tries_the_next_views_in_the_larger_canopy_first() -> None:
-    """With ``fallback_after_views=2`` a view that finds no way in the preferred (larger)
-    canopy is handed back without falling back, and so is the next; only the third is planned
-    in both canopies, and a move made starts the count anew. With the default 0 every view
-    falls back at once. (The world refuses every attempt with the preferred canopy's budget.)"""
-    safety = MotionSafetyConfig(
-        canopy_margin_m=0.15,
-        preferred_canopy_margin_m=0.3,
-        planning_checks=900,
-        preferred_planning_checks=300,
-        fallback_after_views=2,
-    )
-    assert [safety.margins_after(n) for n in (0, 1, 2, 5)] == [
-        (0.3,),
-        (0.3,),
-        (0.3, 0.15),
-        (0.3, 0.15),
-    ]
-    config = EpisodeConfig(max_views=2, planner_config=NbvConfig(safety=safety))
-    world = FakeWorld(APPLES, fail_budgets={300})
-    planner = ScriptedPlanner(POSITIONS + POSITIONS)
-    result = Episode(_scene(), planner, config=config, world=world).run()
-    assert world.budgets == [300, 300, 300, 900, 300, 300, 300, 900]
-    margins = [(v.reached, v.planning_margin_m) for v in result.views]
-    assert margins == [
-        (True, None),
-        (False, 0.3),
-        (False, 0.3),
-        (True, 0.15),
-        (False, 0.3),
-        (False, 0.3),
-        (True, 0.15),
-    ]
-    assert len(planner.unreachable) == 4
-    at_once_safety = dataclasses.replace(safety, fallback_after_views=0)
-    at_once = EpisodeConfig(max_views=2, planner_config=NbvConfig(safety=at_once_safety))
-    world = FakeWorld(APPLES, fail_budgets={300})
-    Episode(_scene(), ScriptedPlanner(POSITIONS), config=at_once, world=world).run()
-    assert world.budgets == [300, 900, 300, 900]
-    # a single margin ignores it; bad counts are refused naming the field
-    single = MotionSafetyConfig(preferred_canopy_margin_m=None, fallback_after_views=3)
-    assert single.margins_after(0) == (0.15,)
-    for bad in (-1, 1.5, True, None):
-        with pytest.raises(ValueError, match="fallback_after_views must be an int >= 0"):
-            MotionSafetyConfig(fallback_after_views=bad)  # type: ignore[arg-type]
 
 
 @pytest.mark.slow

@@ -363,9 +363,6 @@ class _Runner:
         # scans (failed moves, then the next view) plan against one object, which also lets
         # the world keep the checker it built from it (cleared by _scan_and_record).
         self._obstacles: dict[tuple[float | None, float], PerceivedObstacles] = {}
-        # views in a row that found no way in the preferred canopy since the last move
-        # (MotionSafetyConfig.fallback_after_views)
-        self._preferred_failures = 0
 
     def run(self) -> EpisodeResult:
         position, rotation = self.world.camera_pose()
@@ -423,17 +420,11 @@ class _Runner:
         self, request: ViewRequest, times: dict[str, float]
     ) -> tuple[MoveLike, float | None]:
         """Move to ``request``: planned against the perceived world with each canopy margin of
-        the motion safety (:attr:`MotionSafetyConfig.planning_margins_m`; the preferred one
-        alone while fewer than :attr:`~MotionSafetyConfig.fallback_after_views` views in a
-        row found no way in it) in turn until one finds a way, or against the true world.
-        Returns the last move and its margin; adds the obstacle, IK, motion and contact times
-        of every attempt to ``times``."""
+        the motion safety (:attr:`MotionSafetyConfig.planning_margins_m`) in turn until one
+        finds a way, or against the true world. Returns the last move and its margin; adds
+        the obstacle, IK, motion and contact times of every attempt to ``times``."""
         safety = self.episode.motion_safety
-        margins = (
-            safety.margins_after(self._preferred_failures)
-            if self.cfg.planning_world == "perceived"
-            else (None,)
-        )
+        margins = safety.planning_margins_m if self.cfg.planning_world == "perceived" else (None,)
         for stage in ("obstacles_ms", "ik_ms", "motion_ms", "contacts_ms"):
             times[stage] = 0.0
         for margin in margins:
@@ -457,10 +448,6 @@ class _Runner:
             times["contacts_ms"] += float(getattr(move, "contacts_ms", 0.0))
             if move.success:
                 break
-        if move.success:
-            self._preferred_failures = 0
-        elif self.cfg.planning_world == "perceived" and margins != safety.planning_margins_m:
-            self._preferred_failures += 1  # the preferred margin alone found no way
         return move, margin
 
     def _perceived_obstacles(self, margin: float | None, padding_m: float) -> PerceivedObstacles:

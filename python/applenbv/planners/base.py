@@ -159,15 +159,6 @@ class MotionSafetyConfig:
         100 000, a quarter: that world often holds no way at all, and a search that cannot
         succeed should not cost what one that can (the same one-off measurement: most
         successful searches took far fewer checks). None: 5 s of wall time.
-    fallback_after_views : int
-        Views in a row that must find no way in the :attr:`preferred_canopy_margin_m` canopy
-        before a move may fall back to :attr:`canopy_margin_m`, default 0 (each view falls back
-        at once: the rule before). With ``n > 0`` the episode hands a view that finds no way
-        in the larger canopy back to the planner and tries its next one, up to ``n`` views;
-        only then does it plan in both canopies again, until a move is made (which starts
-        the count anew). A move keeps out of the never-observed space at 15-30 cm from the
-        tree whenever one of the planner's next views allows it, at the price of more
-        attempts. Ignored with a single margin (:attr:`planning_margins_m`).
     """
 
     unknown_is_obstacle: bool = True
@@ -176,7 +167,6 @@ class MotionSafetyConfig:
     preferred_canopy_margin_m: float | None = 0.30
     planning_checks: int | None = 400_000
     preferred_planning_checks: int | None = 100_000
-    fallback_after_views: int = 0
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -198,12 +188,6 @@ class MotionSafetyConfig:
             raise ValueError(
                 "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
                 f">= 0 (m), got {preferred!r}"
-            )
-        views = self.fallback_after_views
-        if isinstance(views, bool) or not isinstance(views, int) or views < 0:
-            raise ValueError(
-                "MotionSafetyConfig.fallback_after_views must be an int >= 0 (views), got "
-                f"{views!r}"
             )
         for name in ("planning_checks", "preferred_planning_checks"):
             value = getattr(self, name)
@@ -230,13 +214,6 @@ class MotionSafetyConfig:
         if not self.unknown_is_obstacle or preferred is None or preferred <= self.canopy_margin_m:
             return (self.unknown_margin_m,)
         return (preferred, self.canopy_margin_m)
-
-    def margins_after(self, failed_views: int) -> tuple[float | None, ...]:
-        """The canopy margins to plan a move with after ``failed_views`` views in a row found
-        no way in the preferred canopy: :attr:`planning_margins_m`, or its first (the
-        preferred) margin alone while ``failed_views < fallback_after_views``."""
-        margins = self.planning_margins_m
-        return margins[:1] if failed_views < self.fallback_after_views else margins
 
     def planning_checks_for(self, margin_m: float | None) -> int | None:
         """The check budget of the attempt planned with canopy margin ``margin_m`` (one of
