@@ -336,6 +336,54 @@ def test_control_reference_is_cached_and_bounds_the_coverage(tmp_path: Path) -> 
         assert apple.control_voxel_recall <= 1.0
 
 
+def test_two_processes_that_need_one_control_compute_it_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two callers asking for the same reference at once (two workers of a sweep): one runs
+    the control while the other waits for the cache's lock, then reads what it stored."""
+    import threading
+    import time
+
+    from applenbv import control
+
+    computed: list[str] = []
+
+    def slow_control(
+        scene: Scene,
+        voxel_size_m: float,
+        config: ControlConfig,
+        key: str,
+        on_view: object,
+        cache_dir: Path | None,
+    ) -> object:
+        computed.append(key)
+        time.sleep(0.3)
+        reference = control.ControlReference(
+            apple_keys=(np.zeros((1, 3), np.int64),), n_views=7, key=key, voxel_size_m=0.01
+        )
+        if cache_dir is not None:
+            control.store_reference(cache_dir, reference)
+        return reference
+
+    monkeypatch.setattr(control, "_run_control", slow_control)
+    scene = _scene()
+    found: list[tuple[object, bool]] = []
+
+    def ask() -> None:
+        found.append(control_reference(scene, cache_dir=tmp_path))
+
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(computed) == 1
+    assert sorted(cached for _, cached in found) == [False, True]
+    # without the cache each call computes
+    control_reference(scene, cache_dir=tmp_path, use_cache=False)
+    assert len(computed) == 2
+
+
 def _views(planner: str, truth: GroundTruth | None, config: object = None) -> list[tuple]:
     world = FakeWorld(APPLES, truth=truth)
     cfg = EpisodeConfig(max_views=3, seed=2, planner_config=config)  # type: ignore[arg-type]

@@ -284,6 +284,51 @@ def test_batches_keep_cells_whole_and_in_order() -> None:
     assert not (cells[1] & cells[2])
 
 
+def test_the_stream_hands_out_each_control_once_and_a_batch_ahead_of_its_runs() -> None:
+    """One stream of tasks: the controls of the first two batches, then the runs of the first,
+    the controls of the third, the runs of the second, ...; every run once, in order, after
+    the control of its cell; without controls, the runs alone."""
+    from applenbv.experiment.runner import ControlTask
+    from applenbv.experiment.spec import RunSpec
+    from applenbv.experiment.sweep import _batches, _stream
+
+    spec = ExperimentSpec(
+        scenes=tuple(f"generated:{i}" for i in range(5)),
+        planners=("nbv", "random"),
+        views=(1,),
+        leaf_densities=(0.0, 0.3),
+    )
+    batches = _batches(spec.runs(), 4)
+    tasks = _stream(spec, batches)
+    kinds = ["C" if isinstance(t, ControlTask) else "R" for t in tasks]
+    assert "".join(kinds) == "C" * 8 + "R" * 8 + "C" * 2 + "R" * 8 + "R" * 4
+    runs = [t for t in tasks if isinstance(t, RunSpec)]
+    assert runs == spec.runs()
+    controls = [(t.scene, t.leaf_density) for t in tasks if isinstance(t, ControlTask)]
+    assert sorted(controls) == sorted({(r.scene, r.leaf_density) for r in runs})
+    assert len(set(controls)) == len(controls) == 10
+    for i, task in enumerate(tasks):
+        if isinstance(task, RunSpec):
+            assert (task.scene, task.leaf_density) in controls[: kinds[:i].count("C")]
+    no_control = ExperimentSpec(
+        scenes=spec.scenes, planners=spec.planners, views=(1,), use_control=False
+    )
+    assert _stream(no_control, _batches(no_control.runs(), 4)) == no_control.runs()
+    assert _stream(spec, []) == []
+
+
+def test_progress_show_redraws_the_line_without_counting() -> None:
+    """``show`` prints the current count with a note (a control finished between two runs)."""
+    stream = io.StringIO()
+    progress = Progress(2, stream, unit="runs", clock=lambda: 0.0)
+    progress.show("control generated:0 d=0 done")
+    progress.step("a")
+    lines = stream.getvalue().splitlines()
+    assert "0/2 runs" in lines[0]
+    assert lines[0].endswith("| control generated:0 d=0 done")
+    assert "1/2 runs" in lines[1]
+
+
 def test_a_sweep_lets_random_run_its_views_and_leaves_other_planners_default() -> None:
     """A sweep with 8 views lets ``random`` make 8 moves; every other planner keeps its defaults
     (no config: the control's settings and cache key never see the sweep's views)."""

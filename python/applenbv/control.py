@@ -14,12 +14,14 @@ callers may pass their own directory.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -119,6 +121,31 @@ def store_reference(cache_dir: Path, reference: ControlReference) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def _computing(cache_dir: Path, key: str) -> Iterator[None]:
+    """Hold the cache's lock of ``key`` (an exclusive ``flock`` on ``control-<key>.lock``):
+    two processes of a sweep that need the same reference at once compute it once, the other
+    waits and then reads it. Without ``fcntl`` (not POSIX) or a writable directory it holds
+    nothing: both compute, and the atomic write keeps the cache whole."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        handle = open(_cache_path(cache_dir, key).with_suffix(".lock"), "a")  # noqa: SIM115
+    except OSError:
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def control_reference(
     scene: Scene,
     *,
@@ -157,6 +184,24 @@ def control_reference(
         cached = load_reference(directory, key)
         if cached is not None:
             return cached, True
+        with _computing(directory, key):
+            # another process may have written it while this one waited for the lock
+            cached = load_reference(directory, key)
+            if cached is not None:
+                return cached, True
+            return _run_control(scene, voxel_size_m, control_config, key, on_view, directory), False
+    return _run_control(scene, voxel_size_m, control_config, key, on_view, None), False
+
+
+def _run_control(
+    scene: Scene,
+    voxel_size_m: float,
+    control_config: ControlConfig,
+    key: str,
+    on_view: ViewCallback | None,
+    cache_dir: Path | None,
+) -> ControlReference:
+    """Run the control episode of ``scene``; its reference, stored in ``cache_dir`` (if any)."""
     episode_config = EpisodeConfig(
         max_views=CONTROL_MAX_MOVES,
         seed=control_config.seed,
@@ -167,6 +212,6 @@ def control_reference(
     )
     result = Episode(scene, "control", config=episode_config).run(on_view)
     reference = reference_from_result(result, key)
-    if use_cache:
-        store_reference(directory, reference)
-    return reference, False
+    if cache_dir is not None:
+        store_reference(cache_dir, reference)
+    return reference

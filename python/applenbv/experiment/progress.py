@@ -89,7 +89,12 @@ class Progress:
         """Count one finished item and print the line."""
         self.done += 1
         self.failed += int(failed)
-        text = self.line(last + (" FAILED" if failed else ""))
+        self.show(last + (" FAILED" if failed else ""))
+
+    def show(self, last: str) -> None:
+        """Print the line with ``last`` as its note, counting nothing (something else finished,
+        e.g. a control of the sweep between two runs)."""
+        text = self.line(last)
         if self.interactive:
             self.stream.write("\r" + text[:160].ljust(160))
         else:

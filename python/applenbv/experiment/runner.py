@@ -55,6 +55,7 @@ __all__ = [
     "error_text",
     "execute_control",
     "execute_run",
+    "execute_task",
     "planner_config_for",
     "run_key_values",
 ]
@@ -385,3 +386,11 @@ def execute_control(task: ControlTask) -> Row:
         row.update(status="error", error=error_text(exc))
     row["seconds"] = time.perf_counter() - start
     return row
+
+
+def execute_task(task: ControlTask | RunSpec) -> Row | RunOutcome:
+    """One task of a sweep's stream (the sweep hands controls and runs to the same workers):
+    :func:`execute_control` for a :class:`ControlTask`, :func:`execute_run` for a run."""
+    if isinstance(task, ControlTask):
+        return execute_control(task)
+    return execute_run(task)

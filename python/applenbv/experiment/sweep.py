@@ -12,10 +12,12 @@ Files written into the output directory (columns in :mod:`~applenbv.experiment.t
     ``thumbnails/``  the start-pose RGB image of each scene (downscaled PNG).
 
 Order
-    The runs are cell-major (every planner of a cell together) and processed in batches of a
-    few cells (twice the executor's parallelism, at least 4): the controls of a batch first (one
-    task per scene and density, in parallel), then its runs. So complete pairs arrive early in a
-    long sweep, and an interrupted sweep has whole cells.
+    The runs are cell-major (every planner of a cell together) and grouped in batches of a few
+    cells (twice the executor's parallelism, at least 4). Controls (one task per scene and
+    density) and runs go to the workers as one stream, each batch's controls one batch ahead of
+    its runs: complete pairs arrive early in a long sweep, and no worker idles while another
+    finishes a batch's slowest episode (a run whose control is still being computed waits for
+    it; :func:`applenbv.control.control_reference` computes each reference once).
 
 Resumability
     A rerun into the same directory keeps every trial whose row has ``status=ok`` and runs only the
@@ -50,8 +52,7 @@ from applenbv.experiment.runner import (
     RunOutcome,
     error_rows,
     error_text,
-    execute_control,
-    execute_run,
+    execute_task,
     run_key_values,
 )
 from applenbv.experiment.spec import ExperimentSpec, RunSpec, TrialKey
@@ -298,7 +299,8 @@ def _run_batches(
     on_outcome: Callable[[RunOutcome], None] | None,
     own_executor: bool,
 ) -> int:
-    """Controls and runs of every batch; returns the number of failed runs."""
+    """Controls and runs of every batch, as one stream of tasks (:func:`_stream`); returns
+    the number of failed runs."""
     n_failed = 0
     try:
         progress = Progress(len(pending), progress_stream, unit="runs")
@@ -307,18 +309,29 @@ def _run_batches(
                 f"resuming: {len(runs) - len(pending)} of {len(runs)} runs already finished",
                 file=progress_stream,
             )
-        for batch in _batches(pending, max(4, 2 * int(getattr(pool, "parallelism", 1)))):
-            if spec.use_control:
-                _controls(spec, batch, pool, files, progress_stream)
-            for run, outcome in pool.map_unordered(execute_run, batch):
-                if isinstance(outcome, BaseException):
-                    outcome = RunOutcome(run=run, error=f"worker failed: {error_text(outcome)}")
-                files.store(outcome)
-                _save_thumbnail(out, run, outcome.start_image)
-                n_failed += int(outcome.error is not None)
-                progress.step(run.label, failed=outcome.error is not None)
-                if on_outcome is not None:
-                    on_outcome(outcome)
+        batches = _batches(pending, max(4, 2 * int(getattr(pool, "parallelism", 1))))
+        tasks = _stream(spec, batches)
+        controls: list[Row] = []
+        for task, outcome in pool.map_unordered(execute_task, tasks):
+            if isinstance(task, ControlTask):
+                row = _control_row(task, outcome)
+                controls.append(row)
+                _write_controls(files, controls)
+                failed = row["status"] != "ok"
+                name = f"control {task.scene} d={task.leaf_density:g}"
+                progress.show(name + (" FAILED" if failed else " done"))
+                continue
+            run = task
+            if isinstance(outcome, BaseException):
+                outcome = RunOutcome(run=run, error=f"worker failed: {error_text(outcome)}")
+            elif not isinstance(outcome, RunOutcome):  # pragma: no cover - execute_task's contract
+                raise TypeError(f"a run gave {type(outcome).__name__}, not a RunOutcome")
+            files.store(outcome)
+            _save_thumbnail(out, run, outcome.start_image)
+            n_failed += int(outcome.error is not None)
+            progress.step(run.label, failed=outcome.error is not None)
+            if on_outcome is not None:
+                on_outcome(outcome)
         progress.close()
     except BaseException:
         # Interrupted (Ctrl-C: KeyboardInterrupt) or failed outside a trial: stop the work in
@@ -333,12 +346,8 @@ def _run_batches(
 
 
 def _batches(runs: Sequence[RunSpec], cells_per_batch: int) -> list[list[RunSpec]]:
-    """Consecutive groups of runs covering ``cells_per_batch`` (scene, density) pairs each.
-
-    A sweep computes the control references of one batch, then runs the batch, so that rows
-    (whole pairs: every planner of a cell) arrive from the first minutes of a long sweep instead
-    of after every control of the grid.
-    """
+    """Consecutive groups of runs covering ``cells_per_batch`` (scene, density) pairs each:
+    the unit of :func:`_stream`'s order."""
     batches: list[list[RunSpec]] = []
     seen: set[tuple[str, float]] = set()
     for run in runs:
@@ -350,16 +359,31 @@ def _batches(runs: Sequence[RunSpec], cells_per_batch: int) -> list[list[RunSpec
     return batches
 
 
-def _controls(
-    spec: ExperimentSpec,
-    pending: Sequence[RunSpec],
-    pool: Executor,
-    files: _Files,
-    stream: TextIO,
-) -> None:
-    """Compute the control reference of every scene of the pending runs, in parallel."""
-    cells = sorted({(r.scene, r.leaf_density) for r in pending})
-    tasks = [
+def _stream(
+    spec: ExperimentSpec, batches: Sequence[Sequence[RunSpec]]
+) -> list[ControlTask | RunSpec]:
+    """The tasks of a sweep in the order they are handed out: the controls of the first two
+    batches, the runs of the first, the controls of the third, the runs of the second, and so
+    on (each batch's controls one batch ahead of its runs).
+
+    One stream, so that no worker waits for the slowest task of a batch, while the rows of
+    the first cells still arrive from the first minutes of a long sweep instead of after every
+    control of the grid. A run whose control is still being computed by another worker waits
+    for it (:func:`applenbv.control.control_reference` computes each reference once).
+    """
+    controls = [_control_tasks(spec, batch) if spec.use_control else [] for batch in batches]
+    out: list[ControlTask | RunSpec] = list(controls[0]) if controls else []
+    for i, batch in enumerate(batches):
+        if i + 1 < len(batches):
+            out.extend(controls[i + 1])
+        out.extend(batch)
+    return out
+
+
+def _control_tasks(spec: ExperimentSpec, runs: Sequence[RunSpec]) -> list[ControlTask]:
+    """One control task per (scene, density) of ``runs``, sorted."""
+    cells = sorted({(r.scene, r.leaf_density) for r in runs})
+    return [
         ControlTask(
             scene=scene,
             leaf_density=density,
@@ -369,23 +393,30 @@ def _controls(
         )
         for scene, density in cells
     ]
-    progress = Progress(len(tasks), stream, unit="controls")
-    rows: list[Row] = []
-    for task, row in pool.map_unordered(execute_control, tasks):
-        if isinstance(row, BaseException):
-            row = {
-                "scene": task.scene,
-                "leaf_density": task.leaf_density,
-                "status": "error",
-                "error": f"worker failed: {error_text(row)}",
-            }
-        rows.append(row)
-        progress.step(f"control {task.scene} d={task.leaf_density:g}", failed=row["status"] != "ok")
-    progress.close()
+
+
+def _control_row(task: ControlTask, outcome: object) -> Row:
+    """The ``controls.csv`` row of a finished control task (an error row if its worker died)."""
+    if isinstance(outcome, dict):
+        return outcome
+    return {
+        "scene": task.scene,
+        "leaf_density": task.leaf_density,
+        "status": "error",
+        "error": f"worker failed: {error_text(outcome)}"
+        if isinstance(outcome, BaseException)
+        else f"worker returned {type(outcome).__name__}",
+    }
+
+
+def _write_controls(files: _Files, rows: Sequence[Row]) -> None:
+    """Rewrite ``controls.csv``: the rows of this sweep's controls so far, and the earlier rows
+    of every other (scene, density), sorted by scene."""
+    cells = {(r["scene"], float(r["leaf_density"])) for r in rows}
     previous = [
         r
         for r in read_rows(files.controls, CONTROL_COLUMNS)
-        if (r["scene"], float(r["leaf_density"])) not in set(cells)
+        if (r["scene"], float(r["leaf_density"])) not in cells
     ]
     every = [*previous, *rows]
     every.sort(key=lambda r: sort_key({k: format_value(v) for k, v in r.items()}, ("scene",)))
