@@ -500,7 +500,10 @@ class World:
             perceived; voxels the arm stands in now are dropped), a ready checker, or None for
             the true world (:meth:`collision_checker`). Whatever was planned against, the
             executed path is then checked against the true world and its contacts reported in
-            ``true_collisions``; the move still counts as made.
+            ``true_collisions``; the move still counts as made. The checker built from a
+            ``PerceivedObstacles`` object is kept while the arm stands still and reused when
+            the same object comes again (an episode's attempts between two scans): pass a new
+            object for new obstacles, never one changed in place.
         planning_checks
             Budget of collision checks of the path search
             (:func:`~applenbv.world.robot.motion.plan_motion`'s ``max_checks``): the same
