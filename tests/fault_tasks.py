@@ -19,8 +19,9 @@ def _mark(kind: str) -> None:
         Path(folder, f"{kind}-{os.getpid()}").write_text(str(os.getpid()), encoding="utf-8")
 
 
-def slow_control(task: Any) -> dict[str, Any]:
-    """A control task that never finishes on its own (an interrupt has to end it)."""
-    _mark("control")
+def slow_task(task: Any) -> dict[str, Any]:
+    """A sweep task (the first ones are the controls) that never finishes on its own (an
+    interrupt has to end it)."""
+    _mark("task")
     time.sleep(600.0)
-    raise AssertionError("slow_control was not interrupted")
+    raise AssertionError("slow_task was not interrupted")

@@ -1,10 +1,10 @@
 """Issue 15, "Hang": an interrupted ``applenbv experiment`` exits, and leaves no process behind.
 
 The sweep runs in a child process (its own session, as a shell runs a foreground job) with the
-control task replaced by one that sleeps (:func:`fault_tasks.slow_control`), so the interrupt
-arrives during the control phase, with every pool worker busy. SIGINT goes to the whole process
-group, as Ctrl-C in a terminal does. The timeouts below only detect a hang (the bug hung
-forever); they are not speed assertions.
+task function replaced by one that sleeps (:func:`fault_tasks.slow_task`), so the interrupt
+arrives while the first tasks (the controls) run, with every pool worker busy. SIGINT goes to
+the whole process group, as Ctrl-C in a terminal does. The timeouts below only detect a hang
+(the bug hung forever); they are not speed assertions.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import sys
 sys.path.insert(0, {tests!r})
 import fault_tasks
 import applenbv.experiment.sweep as sweep
-sweep.execute_control = fault_tasks.slow_control
+sweep.execute_task = fault_tasks.slow_task
 from applenbv.cli import main
 sys.argv = ["applenbv", "experiment", "--scenes", "generated:0-3", "--planners", "random",
             "--views", "1", "--out", {out!r}, "--cache-dir", {cache!r}, "--workers", "2",
