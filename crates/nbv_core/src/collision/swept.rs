@@ -185,9 +185,11 @@ impl SweptVoxels {
             .map(|c| self.ids.get(&bits(c)).copied())
             .collect();
         let first = self.centres.len() as u32;
+        // sized for every unknown row at once (no rehash as it grows; at most that many)
+        let n_unknown = known.iter().filter(|id| id.is_none()).count();
         let mut fresh_ids: HashMap<[u64; 3], u32, BuildHasherDefault<KeyHasher>> =
-            HashMap::default();
-        let mut fresh: Vec<Point3<f64>> = Vec::new();
+            HashMap::with_capacity_and_hasher(n_unknown, BuildHasherDefault::default());
+        let mut fresh: Vec<Point3<f64>> = Vec::with_capacity(n_unknown);
         let ids: Vec<u32> = centres
             .iter()
             .zip(known)
@@ -217,6 +219,7 @@ impl SweptVoxels {
             }
         }
         // every check passed: register the new centres
+        self.ids.reserve(fresh_ids.len());
         self.ids.extend(fresh_ids);
         self.centres.extend(fresh);
         self.swept.extend(fresh_swept);
