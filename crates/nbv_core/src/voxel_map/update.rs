@@ -169,9 +169,6 @@ impl VoxelMap {
             .with_min_len(4096)
             .map(|&p| self.prepare_ray(origin, p, max_range_m))
             .collect();
-        let mut bbox_min = key_origin;
-        let mut bbox_max = key_origin;
-        let mut path_sum = 0_u64;
         for (row, prep) in prepared.iter().enumerate() {
             match prep {
                 Prepared::Skipped => stats.n_skipped_nonfinite += 1,
@@ -187,11 +184,6 @@ impl VoxelMap {
                     let voxels = ray::voxels_on_path(key_origin, ray.key_end);
                     if voxels > self.params.max_voxels {
                         return Err(self.ray_limit_error(row, voxels));
-                    }
-                    path_sum = path_sum.saturating_add(voxels);
-                    for i in 0..3 {
-                        bbox_min[i] = bbox_min[i].min(ray.key_end[i]);
-                        bbox_max[i] = bbox_max[i].max(ray.key_end[i]);
                     }
                 }
             }
@@ -210,10 +202,7 @@ impl VoxelMap {
 
         // 2. Hit set with per-voxel endpoint sums (in a fixed order within each voxel), and
         // 3. the miss set, de-duplicated, in key order, minus the hit voxels.
-        let kbox = KeyBox {
-            min: bbox_min,
-            dims: [0, 1, 2].map(|i| (i64::from(bbox_max[i]) - i64::from(bbox_min[i]) + 1) as u64),
-        };
+        let (kbox, path_sum) = bounds_of(&rays, key_origin);
         // When every voxel the scan can touch fits, the walk cannot exceed the limit; otherwise
         // the walk itself stops at it.
         let walk_limit = self.walk_limit(&kbox, path_sum);
