@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from applenbv._core import VoxelMap
-from applenbv.experiment.contacts import contact_summary, diagnose_episode, locate_contact, main
+from applenbv.experiment.contacts import (
+    contact_summary,
+    diagnose_episode,
+    locate_contact,
+    main,
+    view_classes,
+)
+from applenbv.world.camera import Frame, Intrinsics
 from applenbv.world.scene import Apple, Branch, Scene
 from applenbv.world.sim import World
 
@@ -51,6 +58,10 @@ def test_a_contact_is_located_on_the_touched_branch_and_read_in_the_planning_map
         assert report.n_points > 0
         assert report.n_unknown == report.n_points
         assert report.occupied_distance_min_m is None
+        # no frame before the move: every touched point is outside every view
+        assert report.n_outside_views == report.n_points
+        assert report.n_behind_surfaces == report.n_in_open_view == 0
+        assert report.centroid_m is not None
         branch = world.scene.branches[0]
         a, b = np.asarray(branch.start), np.asarray(branch.end)
         axis = a + np.linspace(0, 1, 200)[:, None] * (b - a)
@@ -62,6 +73,43 @@ def test_a_contact_is_located_on_the_touched_branch_and_read_in_the_planning_map
         assert located.occupied_distance_min_m < 0.01
     finally:
         world.close()
+
+
+def _frame_looking_along_x(depth_m: float) -> Frame:
+    """A 40 x 30 frame from the origin looking along world +x (image right = world -y, down =
+    world -z), every pixel measuring ``depth_m`` (NaN: no return)."""
+    world_from_camera = np.eye(4)
+    world_from_camera[:3, :3] = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
+    return Frame(
+        rgb=np.zeros((30, 40, 3), np.uint8),
+        depth_m=np.full((30, 40), depth_m, np.float32),
+        segmentation=np.full((30, 40), -1, np.int32),
+        world_from_camera=world_from_camera,
+        intrinsics=Intrinsics(fx=20.0, fy=20.0, cx=19.5, cy=14.5),
+    )
+
+
+def test_a_point_is_outside_every_view_behind_a_surface_or_in_open_view() -> None:
+    """A point 1 m ahead is in view; one behind the camera and one far off the image's side
+    are outside every view. Ahead, it is behind a surface only when every frame holding it
+    measured something nearer than it by more than the tolerance: a frame with no return there,
+    or one whose return lies beyond it, leaves it in open view."""
+    points = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 5.0, 0.0]])
+    near, none, far = (_frame_looking_along_x(d) for d in (0.5, np.nan, 2.0))
+    in_view, behind = view_classes(points, [], 0.01)
+    assert not in_view.any()
+    assert not behind.any()
+    in_view, behind = view_classes(points, [near], 0.01)
+    assert in_view.tolist() == [True, False, False]
+    assert behind.tolist() == [True, False, False]
+    for frames in ([none], [far], [near, none], [far, near]):
+        in_view, behind = view_classes(points, frames, 0.01)
+        assert in_view.tolist() == [True, False, False]
+        assert not behind.any()
+    # the tolerance: a surface measured within it of the point does not hide the point
+    in_view, behind = view_classes(points, [_frame_looking_along_x(0.995)], 0.01)
+    assert in_view[0]
+    assert not behind[0]
 
 
 @pytest.mark.slow
@@ -95,6 +143,8 @@ def test_the_single_margin_rules_first_move_on_an_orchard_scene_hits_a_never_obs
     assert contact["n_points"] > 0
     assert contact["n_unknown"] == contact["n_points"]
     assert contact["occupied_distance_min_m"] > 0.15
+    classes = ("n_outside_views", "n_behind_surfaces", "n_in_open_view")
+    assert sum(contact[c] for c in classes) == contact["n_points"]
     assert document["summary"]["all_points_never_observed"] >= 1
     default = diagnose_episode("suite:orchard/20", "nbv", views=1)
     assert default.n_moves == 1

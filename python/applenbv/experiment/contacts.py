@@ -22,6 +22,16 @@ How a contact is located
     that shape's segment (capsules and cylinders by their axis; the camera box by the segment
     through its centre and the half-diagonal of its face): a slight over-estimate of the contact
     region, never an under-estimate for the capsules.
+
+Why a never-observed point was never observed
+    Each touched sample is also read in the frames of the scans made before the move (the
+    frames the map was built from): *outside every view* when no frame's image holds it (behind
+    the camera or off the image: no ray of the sensor ever went there), *behind a surface* when
+    some frame's image holds it and every such frame measured a depth nearer than the sample's
+    by more than a voxel at its pixel (something in front hid it), and *in open view* otherwise
+    (a frame looked at it and measured nothing in front: no return, a return beyond it, or
+    beyond the map's range). The first asks for views of the space around the tree, the second
+    for a margin behind what was seen.
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from applenbv._core import VoxelMap
@@ -44,6 +55,8 @@ from applenbv.geometry import FloatArray
 from applenbv.pipeline import Estimator
 from applenbv.planners import planner_config_type, planner_names
 from applenbv.planners.options import parse_option, with_options
+from applenbv.protocols import ScanLike
+from applenbv.world.camera import Frame
 from applenbv.world.robot.collision import TRUE_CHECK_STEP_RAD
 from applenbv.world.robot.motion import interpolate
 from applenbv.world.sim import World
@@ -56,6 +69,7 @@ __all__ = [
     "diagnose_episode",
     "locate_contact",
     "main",
+    "view_classes",
 ]
 
 #: Spacing (m) of the samples along a branch's axis.
@@ -90,6 +104,11 @@ class ContactReport:
     occupied_distance_min_m, occupied_distance_median_m : float or None
         Distance (m) from the touched samples to the nearest occupied voxel centre of that map
         (min and median); None for a map without occupied voxels or no touched sample.
+    n_outside_views, n_behind_surfaces, n_in_open_view : int
+        The touched samples outside every earlier frame's image, behind a measured surface in
+        every frame that holds them, and the rest (module docs); they add up to ``n_points``.
+    centroid_m : list of float or None
+        Mean of the touched samples (world, m); None without a touched sample.
     """
 
     move: int
@@ -103,6 +122,10 @@ class ContactReport:
     n_occupied: int
     occupied_distance_min_m: float | None
     occupied_distance_median_m: float | None
+    n_outside_views: int = 0
+    n_behind_surfaces: int = 0
+    n_in_open_view: int = 0
+    centroid_m: list[float] | None = None
 
 
 @dataclass
@@ -157,11 +180,48 @@ def _body_samples(world: World, label: str) -> tuple[FloatArray, float, float]:
     return np.asarray(apple.center, float) + radius * directions, 0.0, radius
 
 
+def view_classes(
+    points: ArrayLike, frames: Sequence[Frame], depth_tolerance_m: float
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """For ``(N, 3)`` world points and the frames of earlier scans: whether each point lies in
+    some frame's image (in front of the camera, its nearest pixel inside the image), and whether
+    it is *behind a surface*: in some frame's image and, in every frame whose image holds it,
+    farther (z-depth) than the depth measured at its pixel by more than ``depth_tolerance_m``
+    (module docs)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    in_view = np.zeros(len(points), dtype=bool)
+    hidden_everywhere = np.ones(len(points), dtype=bool)
+    for frame in frames:
+        world_from_camera = np.asarray(frame.world_from_camera, dtype=np.float64)
+        rotation, origin = world_from_camera[:3, :3], world_from_camera[:3, 3]
+        in_camera = (points - origin) @ rotation  # rows: R^T (p - o)
+        z = in_camera[:, 2]
+        fx, fy, cx, cy = frame.intrinsics
+        height, width = frame.depth_m.shape
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.rint(fx * in_camera[:, 0] / z + cx)
+            v = np.rint(fy * in_camera[:, 1] / z + cy)
+        seen = (z > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        measured = np.full(len(points), np.nan)
+        rows, cols = v[seen].astype(np.int64), u[seen].astype(np.int64)
+        measured[seen] = frame.depth_m[rows, cols]
+        hidden = seen & np.isfinite(measured) & (measured < z - depth_tolerance_m)
+        in_view |= seen
+        hidden_everywhere &= ~seen | hidden
+    return in_view, in_view & hidden_everywhere
+
+
 def locate_contact(
-    world: World, path: FloatArray, label: str, voxel_map: VoxelMap, move: int
+    world: World,
+    path: FloatArray,
+    label: str,
+    voxel_map: VoxelMap,
+    move: int,
+    views: Sequence[Frame] = (),
 ) -> ContactReport:
     """Locate one true contact of ``path`` (module docs) in ``voxel_map`` (the map the move
-    was planned with)."""
+    was planned with) and in ``views`` (the frames of the scans made before the move; none:
+    every point is outside every view)."""
     robot = world.robot
     names = list(robot.link_names)
     samples, reach, body_radius = _body_samples(world, label)
@@ -186,6 +246,7 @@ def locate_contact(
         return ContactReport(move, label, body_radius, [], fraction, 0, 0, 0, 0, None, None)
     points = np.unique(np.round(np.concatenate(touched), 4), axis=0)
     states = np.asarray(voxel_map.query(points))
+    in_view, behind = view_classes(points, views, float(voxel_map.voxel_size_m))
     occupied = np.asarray(voxel_map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
     d_min = d_median = None
     if len(occupied):
@@ -203,6 +264,10 @@ def locate_contact(
         n_occupied=int(np.sum(states == VoxelMap.OCCUPIED)),
         occupied_distance_min_m=d_min,
         occupied_distance_median_m=d_median,
+        n_outside_views=int(np.sum(~in_view)),
+        n_behind_surfaces=int(np.sum(behind)),
+        n_in_open_view=int(np.sum(in_view & ~behind)),
+        centroid_m=[round(float(c), 4) for c in points.mean(axis=0)],
     )
 
 
@@ -213,6 +278,8 @@ class _DiagnosingWorld(World):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.estimator: Estimator | None = None
+        #: The frames of the scans so far (the map's), in order.
+        self.frames: list[Frame] = []
         self.report_moves = 0
         self.reports: list[ContactReport] = []
 
@@ -222,7 +289,7 @@ class _DiagnosingWorld(World):
         if contacts and self.estimator is not None:
             voxel_map = self.estimator.voxel_map
             self.reports.extend(
-                locate_contact(self, path, label, voxel_map, self.report_moves)
+                locate_contact(self, path, label, voxel_map, self.report_moves, self.frames)
                 for label in contacts
             )
         return contacts
@@ -236,8 +303,10 @@ def diagnose_episode(
     built = resolve_scene(scene)
     world = _DiagnosingWorld(built, seed=seed)
 
-    def observe(record: object, scan: object, estimator: Estimator) -> None:
+    def observe(record: object, scan: ScanLike | None, estimator: Estimator) -> None:
         world.estimator = estimator
+        if scan is not None and isinstance(scan.frame, Frame):  # the simulator's frames
+            world.frames.append(scan.frame)
 
     try:
         base = config if config is not None else EpisodeConfig()
@@ -280,6 +349,8 @@ def contact_summary(episodes: Sequence[EpisodeContacts]) -> dict[str, object]:
         "branch_contacts": sum(c.label.startswith("branch") for c in reports),
         "apple_contacts": sum(c.label.startswith("apple") for c in reports),
         "all_points_never_observed": sum(c.n_unknown == c.n_points for c in located),
+        "all_points_outside_views": sum(c.n_outside_views == c.n_points for c in located),
+        "some_points_behind_surfaces": sum(c.n_behind_surfaces > 0 for c in located),
         "some_points_observed_free": sum(c.n_free > 0 for c in located),
         "some_points_occupied": sum(c.n_occupied > 0 for c in located),
         "occupied_distance_min_m": sorted(round(d, 4) for d in distances),
