@@ -23,7 +23,7 @@ How a contact is located
     through its centre and the half-diagonal of its face): a slight over-estimate of the contact
     region, never an under-estimate for the capsules.
 
-Why a never-observed point was never observed
+Where the touched points lay in the earlier views
     Each touched sample is also read in the frames of the scans made before the move (the
     frames the map was built from): *outside every view* when no frame's image holds it (behind
     the camera or off the image: no ray of the sensor ever went there), *behind a surface* when
