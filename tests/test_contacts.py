@@ -149,3 +149,44 @@ def test_the_single_margin_rules_first_move_on_an_orchard_scene_hits_a_never_obs
     default = diagnose_episode("suite:orchard/20", "nbv", views=1)
     assert default.n_moves == 1
     assert contact_summary([default])["collisions"] == 0
+
+
+def test_workers_below_one_are_refused_by_the_command_line(tmp_path: Path) -> None:
+    """``--workers 0`` is a usage error (exit 2) and writes nothing."""
+    out = tmp_path / "contacts.json"
+    argv = ["--scenes", "seed", "--workers", "0", "--json", str(out)]
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_the_report_is_the_same_with_two_worker_processes(tmp_path: Path) -> None:
+    """Two scenes replayed in two spawned processes give the report of one process, episode
+    for episode in the order the scenes were given (contact locations and view classes
+    included)."""
+    documents = []
+    for workers in (1, 2):
+        out = tmp_path / f"contacts-{workers}.json"
+        argv = [
+            "--scenes",
+            "suite:orchard/20,suite:orchard/1",
+            "--planner",
+            "nbv",
+            "--views",
+            "1",
+            "--planner-option",
+            "safety.preferred_canopy_margin_m=none",
+            "--workers",
+            str(workers),
+            "--json",
+            str(out),
+        ]
+        assert main(argv) == 0
+        documents.append(json.loads(out.read_text()))
+    serial, parallel = documents
+    assert [e["scene"] for e in parallel["episodes"]] == ["suite:orchard/20", "suite:orchard/1"]
+    assert parallel["episodes"] == serial["episodes"]
+    assert parallel["summary"] == serial["summary"]
+    assert serial["summary"]["collisions"] >= 1

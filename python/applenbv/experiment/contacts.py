@@ -10,7 +10,7 @@ far from the nearest occupied voxel, the distance the unseen-canopy rule of
 :class:`~applenbv.planners.base.MotionSafetyConfig` works on)::
 
     python -m applenbv.experiment.contacts --scenes suite:orchard/1,suite:orchard/19 \\
-        --planner nbv --views 6 --json contacts.json [--planner-option KEY=VALUE ...]
+        --planner nbv --views 6 --json contacts.json [--workers 2] [--planner-option KEY=VALUE ...]
 
 This is a diagnosis of the simulator's contacts (it reads the truth), not part of any estimate.
 
@@ -51,6 +51,7 @@ from scipy.spatial import cKDTree
 
 from applenbv._core import VoxelMap
 from applenbv.episode import EpisodeConfig, run_episode
+from applenbv.experiment.executors import make_executor
 from applenbv.geometry import FloatArray
 from applenbv.pipeline import Estimator
 from applenbv.planners import planner_config_type, planner_names
@@ -333,6 +334,12 @@ def diagnose_episode(
     )
 
 
+def _replay(task: tuple[int, str, str, int, int, EpisodeConfig]) -> EpisodeContacts:
+    """One task of :func:`main`: ``(index, scene, planner, views, seed, config)``."""
+    _, scene, planner, views, seed, config = task
+    return diagnose_episode(scene, planner, views=views, seed=seed, config=config)
+
+
 def contact_summary(episodes: Sequence[EpisodeContacts]) -> dict[str, object]:
     """Counts over the located contacts: how many lay wholly in never-observed space, and the
     distances from the nearest occupied voxel."""
@@ -376,8 +383,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="a setting of the planner's config (as applenbv experiment's, without the "
         "planner), e.g. safety.preferred_canopy_margin_m=none; repeatable",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="episodes replayed at once in local processes (default 1: in this process); the "
+        "report is the same for any number",
+    )
     parser.add_argument("--json", type=Path, required=True, help="output file")
     args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
     try:
         # the experiment's PLANNER:KEY=VALUE form, with this episode's planner
         parsed = [parse_option(f"{args.planner}:{text}") for text in args.planner_option]
@@ -386,19 +402,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     config = EpisodeConfig(planner_config=planner_config)
-    episodes = []
     scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
-    for i, scene in enumerate(scenes):
-        episode = diagnose_episode(
-            scene, args.planner, views=args.views, seed=args.seed, config=config
-        )
-        episodes.append(episode)
-        print(
-            f"[{i + 1}/{len(scenes)}] {scene}: {episode.n_moves} moves, "
-            f"{episode.collisions} contacts",
-            file=sys.stderr,
-            flush=True,
-        )
+    tasks = [
+        (i, scene, args.planner, args.views, args.seed, config) for i, scene in enumerate(scenes)
+    ]
+    found: dict[int, EpisodeContacts] = {}
+    executor = make_executor(args.workers)
+    try:
+        for task, result in executor.map_unordered(_replay, tasks):
+            if isinstance(result, BaseException):
+                raise RuntimeError(f"replaying {task[1]} failed: {result}") from result
+            found[task[0]] = result
+            print(
+                f"[{len(found)}/{len(scenes)}] {task[1]}: {result.n_moves} moves, "
+                f"{result.collisions} contacts",
+                file=sys.stderr,
+                flush=True,
+            )
+    finally:
+        executor.close()
+    episodes = [found[i] for i in range(len(scenes))]  # in the order given
     command = "python -m applenbv.experiment.contacts " + " ".join(
         sys.argv[1:] if argv is None else argv
     )
