@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -112,6 +113,28 @@ def test_a_point_is_outside_every_view_behind_a_surface_or_in_open_view() -> Non
     assert not behind[0]
 
 
+def _single_margin_report(out: Path, scenes: str, workers: int = 1) -> dict[str, Any]:
+    """The command line's report of 1-move nbv episodes on ``scenes`` with the single 0.15 m
+    canopy margin (the rule before the preferred margin), written to ``out`` and read back."""
+    argv = [
+        "--scenes",
+        scenes,
+        "--planner",
+        "nbv",
+        "--views",
+        "1",
+        "--planner-option",
+        "safety.preferred_canopy_margin_m=none",
+        "--workers",
+        str(workers),
+        "--json",
+        str(out),
+    ]
+    assert main(argv) == 0
+    document: dict[str, Any] = json.loads(out.read_text())
+    return document
+
+
 @pytest.mark.slow
 def test_the_single_margin_rules_first_move_on_an_orchard_scene_hits_a_never_observed_branch(
     tmp_path: Path,
@@ -121,21 +144,7 @@ def test_the_single_margin_rules_first_move_on_an_orchard_scene_hits_a_never_obs
     0.15 m from every occupied voxel, so the unseen-canopy rule could not see it (the command
     line writes the report as JSON). With the default rule (plan in the 0.30 m canopy first) the
     same first move touches nothing."""
-    out = tmp_path / "contacts.json"
-    argv = [
-        "--scenes",
-        "suite:orchard/20",
-        "--planner",
-        "nbv",
-        "--views",
-        "1",
-        "--planner-option",
-        "safety.preferred_canopy_margin_m=none",
-        "--json",
-        str(out),
-    ]
-    assert main(argv) == 0
-    document = json.loads(out.read_text())
+    document = _single_margin_report(tmp_path / "contacts.json", "suite:orchard/20")
     (episode,) = document["episodes"]
     assert episode["collisions"] >= 1
     contact = episode["contacts"][0]
@@ -166,26 +175,10 @@ def test_the_report_is_the_same_with_two_worker_processes(tmp_path: Path) -> Non
     """Two scenes replayed in two spawned processes give the report of one process, episode
     for episode in the order the scenes were given (contact locations and view classes
     included)."""
-    documents = []
-    for workers in (1, 2):
-        out = tmp_path / f"contacts-{workers}.json"
-        argv = [
-            "--scenes",
-            "suite:orchard/20,suite:orchard/1",
-            "--planner",
-            "nbv",
-            "--views",
-            "1",
-            "--planner-option",
-            "safety.preferred_canopy_margin_m=none",
-            "--workers",
-            str(workers),
-            "--json",
-            str(out),
-        ]
-        assert main(argv) == 0
-        documents.append(json.loads(out.read_text()))
-    serial, parallel = documents
+    scenes = "suite:orchard/20,suite:orchard/1"
+    serial, parallel = (
+        _single_margin_report(tmp_path / f"contacts-{n}.json", scenes, workers=n) for n in (1, 2)
+    )
     assert [e["scene"] for e in parallel["episodes"]] == ["suite:orchard/20", "suite:orchard/1"]
     assert parallel["episodes"] == serial["episodes"]
     assert parallel["summary"] == serial["summary"]
