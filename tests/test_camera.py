@@ -17,9 +17,11 @@ from applenbv.world.camera import (
     SENSORS,
     CameraConfig,
     Frame,
+    Intrinsics,
     apply_sensor_model,
     incidence_angle_rad,
     linearize_depth,
+    pixels_of,
     render,
     with_sensor,
 )
@@ -705,3 +707,47 @@ def test_sensor_model_is_local_to_the_pixels_with_depth(client: int) -> None:
     whole = _sensor_model(ideal.depth_m, ideal.rgb, cfg, np.random.default_rng(1), (0, 0))
     np.testing.assert_array_equal(boxed, whole)
     assert 0.5 * np.isfinite(ideal.depth_m).sum() < np.isfinite(boxed).sum()
+
+
+def test_pixels_of_inverts_the_pixel_rays_of_deproject() -> None:
+    """Every pixel of a tilted camera deprojected at its depth projects back to that pixel and
+    depth; points behind the camera or off the image are not in it."""
+    rng = np.random.default_rng(4)
+    pose = np.eye(4)
+    angle = 0.3
+    pose[:3, :3] = [
+        [math.cos(angle), 0.0, math.sin(angle)],
+        [0.0, 1.0, 0.0],
+        [-math.sin(angle), 0.0, math.cos(angle)],
+    ]
+    pose[:3, 3] = [0.2, -0.1, 0.7]
+    depth = rng.uniform(0.3, 2.0, size=(12, 16)).astype(np.float32)
+    frame = Frame(
+        rgb=np.zeros((12, 16, 3), np.uint8),
+        depth_m=depth,
+        segmentation=np.zeros((12, 16), np.int32),
+        world_from_camera=pose,
+        intrinsics=Intrinsics(fx=11.0, fy=11.0, cx=7.5, cy=5.5),
+    )
+    points = deproject(frame, np.ones((12, 16), bool))
+    pixels = pixels_of(points, pose, frame.intrinsics, depth.shape)
+    rows, cols = np.nonzero(np.ones((12, 16), bool))
+    assert pixels.in_image.all()
+    assert pixels.u.tolist() == cols.tolist()
+    assert pixels.v.tolist() == rows.tolist()
+    np.testing.assert_allclose(pixels.z_m, depth[rows, cols], rtol=1e-6)
+    optical_axis = pose[:3, 2]
+    behind = pose[:3, 3] - optical_axis
+    off_side = pose[:3, 3] + optical_axis + 10.0 * pose[:3, 0]
+    # the centres of the column and the row just past the image's edges (u = 16, v = 12)
+    past_column = pose[:3, :3] @ np.array([(16 - 7.5) / 11.0, 0.0, 1.0]) + pose[:3, 3]
+    past_row = pose[:3, :3] @ np.array([0.0, (12 - 5.5) / 11.0, 1.0]) + pose[:3, 3]
+    last_column = pose[:3, :3] @ np.array([(15 - 7.5) / 11.0, 0.0, 1.0]) + pose[:3, 3]
+    outside = pixels_of(
+        np.array([behind, off_side, past_column, past_row]), pose, frame.intrinsics, depth.shape
+    )
+    assert not outside.in_image.any()
+    edge = pixels_of(last_column[None, :], pose, frame.intrinsics, depth.shape)
+    assert edge.in_image.tolist() == [True]
+    assert edge.u.tolist() == [15]
+    assert outside.z_m[0] < 0.0

@@ -57,7 +57,7 @@ from applenbv.pipeline import Estimator
 from applenbv.planners import planner_config_type, planner_names
 from applenbv.planners.options import parse_option, with_options
 from applenbv.protocols import ScanLike
-from applenbv.world.camera import Frame
+from applenbv.world.camera import Frame, pixels_of
 from applenbv.world.robot.collision import TRUE_CHECK_STEP_RAD
 from applenbv.world.robot.motion import interpolate
 from applenbv.world.sim import World
@@ -193,19 +193,11 @@ def view_classes(
     in_view = np.zeros(len(points), dtype=bool)
     hidden_everywhere = np.ones(len(points), dtype=bool)
     for frame in frames:
-        world_from_camera = np.asarray(frame.world_from_camera, dtype=np.float64)
-        rotation, origin = world_from_camera[:3, :3], world_from_camera[:3, 3]
-        in_camera = (points - origin) @ rotation  # rows: R^T (p - o)
-        z = in_camera[:, 2]
-        fx, fy, cx, cy = frame.intrinsics
-        height, width = frame.depth_m.shape
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.rint(fx * in_camera[:, 0] / z + cx)
-            v = np.rint(fy * in_camera[:, 1] / z + cy)
-        seen = (z > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        u, v, z, seen = pixels_of(
+            points, frame.world_from_camera, frame.intrinsics, frame.depth_m.shape
+        )
         measured = np.full(len(points), np.nan)
-        rows, cols = v[seen].astype(np.int64), u[seen].astype(np.int64)
-        measured[seen] = frame.depth_m[rows, cols]
+        measured[seen] = frame.depth_m[v[seen], u[seen]]
         hidden = seen & np.isfinite(measured) & (measured < z - depth_tolerance_m)
         in_view |= seen
         hidden_everywhere &= ~seen | hidden

@@ -152,9 +152,11 @@ __all__ = [
     "CameraConfig",
     "Frame",
     "Intrinsics",
+    "Pixels",
     "apply_sensor_model",
     "incidence_angle_rad",
     "linearize_depth",
+    "pixels_of",
     "projection_matrix",
     "render",
     "view_matrix",
@@ -671,6 +673,45 @@ def _check_pose(world_from_camera: NDArray[np.float64] | object) -> NDArray[np.f
     if np.abs(pose[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > 1e-12:
         raise ValueError("world_from_camera's last row must be [0, 0, 0, 1]")
     return pose
+
+
+class Pixels(NamedTuple):
+    """Where world points fall in an image (:func:`pixels_of`)."""
+
+    #: ``(N,)`` int64 column of each point's nearest pixel (0 where not :attr:`in_image`).
+    u: NDArray[np.int64]
+    #: ``(N,)`` int64 row of each point's nearest pixel (0 where not :attr:`in_image`).
+    v: NDArray[np.int64]
+    #: ``(N,)`` z-depth of each point along the optical axis (m; <= 0 behind the camera).
+    z_m: NDArray[np.float64]
+    #: ``(N,)`` whether the point is in front of the camera and its nearest pixel in the image.
+    in_image: NDArray[np.bool_]
+
+
+def pixels_of(
+    points_in_world: NDArray[np.float64],
+    world_from_camera: NDArray[np.float64],
+    intrinsics: Intrinsics,
+    image_shape: tuple[int, ...],
+) -> Pixels:
+    """Project ``(N, 3)`` world points into an image of ``image_shape`` ``(height, width, ...)``
+    taken from ``world_from_camera`` (the inverse of the module docs' pixel ray: pixel centres at
+    integer coordinates, the nearest one by rounding)."""
+    points = np.asarray(points_in_world, dtype=np.float64).reshape(-1, 3)
+    pose = np.asarray(world_from_camera, dtype=np.float64)
+    in_camera = (points - pose[:3, 3]) @ pose[:3, :3]  # rows: R^T (p - o)
+    z = in_camera[:, 2]
+    safe_z = np.where(z > 0.0, z, 1.0)
+    u = np.rint(intrinsics.fx * in_camera[:, 0] / safe_z + intrinsics.cx)
+    v = np.rint(intrinsics.fy * in_camera[:, 1] / safe_z + intrinsics.cy)
+    height, width = image_shape[0], image_shape[1]
+    inside = (z > 0.0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    return Pixels(
+        u=np.where(inside, u, 0.0).astype(np.int64),
+        v=np.where(inside, v, 0.0).astype(np.int64),
+        z_m=z,
+        in_image=inside,
+    )
 
 
 def view_matrix(world_from_camera: NDArray[np.float64]) -> list[float]:

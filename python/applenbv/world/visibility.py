@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from applenbv.world.camera import render
+from applenbv.world.camera import pixels_of, render
 from applenbv.world.meshes import sample_surface_faces
 from applenbv.world.scene import Scene
 from applenbv.world.sim import World
@@ -106,26 +106,13 @@ def start_view_visibility(scene: Scene, *, n_samples: int = 1000) -> list[AppleV
             rng=np.random.default_rng(0),
             lighting=scene.lighting,
         )
-        rot, origin = pose[:3, :3], pose[:3, 3]
-        fx, fy, cx, cy = frame.intrinsics
-        height, width = frame.segmentation.shape
+        origin = pose[:3, 3]
         for apple, body in zip(scene.apples, world.apple_body_ids, strict=True):
             vertices, faces = apple.mesh_in_world()
             points, normals = _samples_with_normals(vertices, faces, n_samples, apple.shape_seed)
             facing = np.einsum("ij,ij->i", normals, origin - points) > 0.0
-            in_cam = (points - origin) @ rot
-            z = in_cam[:, 2]
-            safe_z = np.where(z > 0.0, z, 1.0)
-            u = np.rint(fx * in_cam[:, 0] / safe_z + cx).astype(np.int64)
-            v = np.rint(fy * in_cam[:, 1] / safe_z + cy).astype(np.int64)
-            in_frustum = (
-                (z >= scene.camera.near_m)
-                & (z <= scene.camera.far_m)
-                & (u >= 0)
-                & (u < width)
-                & (v >= 0)
-                & (v < height)
-            )
+            u, v, z, in_image = pixels_of(points, pose, frame.intrinsics, frame.segmentation.shape)
+            in_frustum = in_image & (z >= scene.camera.near_m) & (z <= scene.camera.far_m)
             seen = np.zeros(len(points), dtype=bool)
             idx = np.nonzero(facing & in_frustum)[0]
             seen[idx] = frame.segmentation[v[idx], u[idx]] == body
