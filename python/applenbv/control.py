@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from applenbv.episode import Episode, EpisodeConfig, EpisodeResult, ViewCallback
+from applenbv.episode import Episode, EpisodeConfig, EpisodeResult, ViewCallback, ViewObserver
 from applenbv.metrics import ControlReference, MapSnapshot
 from applenbv.planners.control import ControlConfig
 from applenbv.world.scene import Scene, scene_to_toml
@@ -193,6 +193,48 @@ def control_reference(
     return _run_control(scene, voxel_size_m, control_config, key, on_view, None), False
 
 
+def run_control(
+    scene: Scene,
+    *,
+    voxel_size_m: float = 0.01,
+    config: ControlConfig | None = None,
+    on_view: ViewCallback | None = None,
+    observer: ViewObserver | None = None,
+) -> EpisodeResult:
+    """Run the control episode of ``scene`` itself (no cache): every view it makes, its map and
+    the truth (:func:`control_reference` keeps only what the metrics need).
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene (its camera is used).
+    voxel_size_m : float
+        Map voxel size (m).
+    config : ControlConfig, optional
+        The control's grid and seed (default :class:`ControlConfig`).
+    on_view : callable, optional
+        Progress callback of the control episode.
+    observer : callable, optional
+        Called after each view with its record, its scan and the estimator (as
+        :meth:`Episode.run`'s).
+
+    Returns
+    -------
+    EpisodeResult
+        The control episode; :func:`reference_from_result` makes its reference.
+    """
+    control_config = config if config is not None else ControlConfig()
+    episode_config = EpisodeConfig(
+        max_views=CONTROL_MAX_MOVES,
+        seed=control_config.seed,
+        voxel_size_m=voxel_size_m,
+        keep_images=False,
+        planner_config=control_config,
+        planning_world="true",  # an oracle: it may plan its moves on the true world
+    )
+    return Episode(scene, "control", config=episode_config).run(on_view, observer=observer)
+
+
 def _run_control(
     scene: Scene,
     voxel_size_m: float,
@@ -202,15 +244,7 @@ def _run_control(
     cache_dir: Path | None,
 ) -> ControlReference:
     """Run the control episode of ``scene``; its reference, stored in ``cache_dir`` (if any)."""
-    episode_config = EpisodeConfig(
-        max_views=CONTROL_MAX_MOVES,
-        seed=control_config.seed,
-        voxel_size_m=voxel_size_m,
-        keep_images=False,
-        planner_config=control_config,
-        planning_world="true",  # an oracle: it may plan its moves on the true world
-    )
-    result = Episode(scene, "control", config=episode_config).run(on_view)
+    result = run_control(scene, voxel_size_m=voxel_size_m, config=control_config, on_view=on_view)
     reference = reference_from_result(result, key)
     if cache_dir is not None:
         store_reference(cache_dir, reference)
