@@ -133,6 +133,10 @@ def test_the_seed_scenes_ceiling_rises_with_moves_and_every_view_covers_the_cont
     assert scene["start_view"] <= one["coverage"] <= two["coverage"] <= scene["all_views"] + 1e-12
     assert one["coverage"] > scene["start_view"]  # the seed scene's start misses the back bins
     assert [len(p) for p in scene["chosen_positions_m"]] == [1, 2]
+    assert [len(k) for k in scene["chosen_kinds"]] == [1, 2]
+    kinds = [k.split(" ")[0] for ks in scene["chosen_kinds"] for k in ks]
+    assert set(kinds) <= {"bin", "shell", "plane"}
+    assert sum(document["summary"]["best_2_moves"]["kinds"].values()) == 2
     assert 0 < scene["counted_apples"] <= scene["apples"]
     assert document["summary"]["best_2_moves"]["mean"] == two["coverage"]
 

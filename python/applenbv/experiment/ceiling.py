@@ -72,6 +72,7 @@ __all__ = [
     "hit_keys",
     "main",
     "scene_ceiling",
+    "view_kind",
 ]
 
 #: Subsets of ``k`` views scored one by one at most; beyond, the greedy bracket (module docs).
@@ -219,6 +220,8 @@ class SceneCeiling:
         The best views for each number of moves asked for.
     chosen_positions_m : tuple of tuple of tuple of float
         Camera positions (world, m) of each choice's views, in the order of ``choices``.
+    chosen_kinds : tuple of tuple of str
+        What each chosen view is in the control's list (:func:`view_kind`), in the same order.
     """
 
     scene: str
@@ -229,6 +232,19 @@ class SceneCeiling:
     all_views: float
     choices: tuple[ViewChoice, ...]
     chosen_positions_m: tuple[tuple[tuple[float, float, float], ...], ...]
+    chosen_kinds: tuple[tuple[str, ...], ...]
+
+
+def view_kind(record: ViewRecord) -> str:
+    """What a control view is: ``"bin B of apple A"`` (a front bin view of true apple ``A``, as
+    ``nbv`` builds it), ``"shell"`` (a view on a shell around the apples, aimed at their mean
+    centroid) or ``"plane"`` (the start orientation, moved in the start pose's vertical plane);
+    ``"start"`` for the start scan."""
+    if record.kind == "start":
+        return "start"
+    if record.bin is not None:
+        return f"bin {record.bin} of apple {record.apple}"
+    return "shell" if record.camera_target is not None else "plane"
 
 
 def _encode(keys: IntArray) -> NDArray[np.int64]:
@@ -247,12 +263,13 @@ def scene_ceiling(
 ) -> SceneCeiling:
     """Run the control of ``spec`` and find the best views for each number of ``moves``."""
     scene = resolve_scene(spec)
-    scans: list[tuple[IntArray, tuple[float, float, float]]] = []
+    scans: list[tuple[IntArray, tuple[float, float, float], str]] = []
 
     def observe(record: ViewRecord, scan: ScanLike | None, estimator: Estimator) -> None:
         if scan is not None:
             origin = np.asarray(scan.sensor_origin_in_world, dtype=np.float64).reshape(3)
-            scans.append((hit_keys(scan, voxel_size_m), (origin[0], origin[1], origin[2])))
+            position = (origin[0], origin[1], origin[2])
+            scans.append((hit_keys(scan, voxel_size_m), position, view_kind(record)))
 
     result = run_control(scene, voxel_size_m=voxel_size_m, config=config, observer=observe)
     reference = reference_from_result(result, "ceiling")
@@ -267,7 +284,7 @@ def scene_ceiling(
         [np.full(len(k), 1.0 / (len(k) * len(counted))) for k in items] or [np.zeros(0)]
     )
     reference_items = np.concatenate(items or [np.zeros(0, dtype=np.int64)])
-    covered = np.stack([np.isin(reference_items, _encode(keys)) for keys, _ in scans])
+    covered = np.stack([np.isin(reference_items, _encode(keys)) for keys, _, _ in scans])
     choices = tuple(
         best_views(covered, weights, int(k), exact_max_subsets=exact_max_subsets) for k in moves
     )
@@ -285,6 +302,7 @@ def scene_ceiling(
         all_views=float(weights @ covered.any(axis=0)),
         choices=choices,
         chosen_positions_m=positions,
+        chosen_kinds=tuple(tuple(scans[1 + v][2] for v in c.views) for c in choices),
     )
 
 
@@ -295,7 +313,8 @@ def _task(task: tuple[int, str, tuple[int, ...], float]) -> SceneCeiling:
 
 
 def ceiling_summary(scenes: Sequence[SceneCeiling]) -> dict[str, object]:
-    """Means over the scenes of the start view's, each choice's and every view's coverage."""
+    """Means over the scenes of the start view's, each choice's and every view's coverage, and
+    how many of each choice's views are bin, shell and plane views (:func:`view_kind`)."""
     summary: dict[str, object] = {
         "scenes": len(scenes),
         "start_view_mean": float(np.mean([s.start_view for s in scenes])),
@@ -311,6 +330,10 @@ def ceiling_summary(scenes: Sequence[SceneCeiling]) -> dict[str, object]:
                 "min": float(np.min(best)),
                 "max": float(np.max(best)),
                 "exact_scenes": sum(s.choices[j].exact for s in scenes),
+                "kinds": {
+                    kind: sum(k.split(" ")[0] == kind for s in scenes for k in s.chosen_kinds[j])
+                    for kind in ("bin", "shell", "plane")
+                },
             }
     return summary
 
