@@ -42,9 +42,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -54,7 +52,7 @@ from numpy.typing import NDArray
 
 from applenbv._core import LABEL_APPLE
 from applenbv.control import reference_from_result, run_control
-from applenbv.experiment.executors import make_executor
+from applenbv.experiment.diagnosis import run_in_order, write_document
 from applenbv.experiment.spec import parse_scenes
 from applenbv.geometry import IntArray
 from applenbv.metrics import OBSERVABLE_MIN_SURFACE
@@ -312,6 +310,11 @@ def _task(task: tuple[int, str, tuple[int, ...], float]) -> SceneCeiling:
     return scene_ceiling(scene, moves, voxel_size_m=voxel_size_m)
 
 
+def _progress(task: tuple[int, str, tuple[int, ...], float], result: SceneCeiling) -> str:
+    best = ", ".join(f"{c.moves}: {c.coverage:.3f}" for c in result.choices)
+    return f"{task[1]}: {result.control_views} views, start {result.start_view:.3f}, best {best}"
+
+
 def ceiling_summary(scenes: Sequence[SceneCeiling]) -> dict[str, object]:
     """Means over the scenes of the start view's, each choice's and every view's coverage, and
     how many of each choice's views are bin, shell and plane views (:func:`view_kind`)."""
@@ -377,35 +380,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     tasks = [(i, s, args.moves, args.voxel_size_m) for i, s in enumerate(scenes)]
-    found: dict[int, SceneCeiling] = {}
-    executor = make_executor(args.workers)
-    try:
-        for task, result in executor.map_unordered(_task, tasks):
-            if isinstance(result, BaseException):
-                raise RuntimeError(f"the control of {task[1]} failed: {result}") from result
-            found[task[0]] = result
-            best = ", ".join(f"{c.moves}: {c.coverage:.3f}" for c in result.choices)
-            print(
-                f"[{len(found)}/{len(scenes)}] {task[1]}: {result.control_views} views, "
-                f"start {result.start_view:.3f}, best {best}",
-                file=sys.stderr,
-                flush=True,
-            )
-    finally:
-        executor.close()
-    ordered = [found[i] for i in range(len(scenes))]
-    command = "python -m applenbv.experiment.ceiling " + " ".join(
-        sys.argv[1:] if argv is None else argv
+    ordered = run_in_order(
+        _task, tasks, workers=args.workers, failed="the control of", progress=_progress
     )
-    document = {
-        "what": "The control voxel recall that the best few of the control's own views reach "
+    write_document(
+        args.json,
+        module="applenbv.experiment.ceiling",
+        argv=argv,
+        what="The control voxel recall that the best few of the control's own views reach "
         "with the start scan (applenbv.experiment.ceiling; a ceiling found with the truth).",
-        "command": command,
-        "summary": ceiling_summary(ordered),
-        "scenes": [asdict(s) for s in ordered],
-    }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+        summary=ceiling_summary(ordered),
+        items=("scenes", [asdict(s) for s in ordered]),
+    )
     return 0
 
 

@@ -37,9 +37,7 @@ Where the touched points lay in the earlier views
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -51,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from applenbv._core import VoxelMap
 from applenbv.episode import EpisodeConfig, run_episode
-from applenbv.experiment.executors import make_executor
+from applenbv.experiment.diagnosis import run_in_order, write_document
 from applenbv.geometry import FloatArray
 from applenbv.pipeline import Estimator
 from applenbv.planners import planner_config_type, planner_names
@@ -398,34 +396,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     tasks = [
         (i, scene, args.planner, args.views, args.seed, config) for i, scene in enumerate(scenes)
     ]
-    found: dict[int, EpisodeContacts] = {}
-    executor = make_executor(args.workers)
-    try:
-        for task, result in executor.map_unordered(_replay, tasks):
-            if isinstance(result, BaseException):
-                raise RuntimeError(f"replaying {task[1]} failed: {result}") from result
-            found[task[0]] = result
-            print(
-                f"[{len(found)}/{len(scenes)}] {task[1]}: {result.n_moves} moves, "
-                f"{result.collisions} contacts",
-                file=sys.stderr,
-                flush=True,
-            )
-    finally:
-        executor.close()
-    episodes = [found[i] for i in range(len(scenes))]  # in the order given
-    command = "python -m applenbv.experiment.contacts " + " ".join(
-        sys.argv[1:] if argv is None else argv
+    episodes = run_in_order(
+        _replay,
+        tasks,
+        workers=args.workers,
+        failed="replaying",
+        progress=lambda task, result: (
+            f"{task[1]}: {result.n_moves} moves, {result.collisions} contacts"
+        ),
     )
-    document = {
-        "what": "True contacts of replayed episodes, located in the map each move was planned "
+    write_document(
+        args.json,
+        module="applenbv.experiment.contacts",
+        argv=argv,
+        what="True contacts of replayed episodes, located in the map each move was planned "
         "with (applenbv.experiment.contacts).",
-        "command": command,
-        "summary": contact_summary(episodes),
-        "episodes": [asdict(e) for e in episodes],
-    }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+        summary=contact_summary(episodes),
+        items=("episodes", [asdict(e) for e in episodes]),
+    )
     return 0
 
 
