@@ -103,6 +103,20 @@ def test_paired_test_matches_scipy_and_finds_a_real_difference() -> None:
     assert test.rank_biserial == 1.0
     assert test.better == "reference"
     assert test.mean_difference == pytest.approx(float(np.mean(nbv - base)))
+    assert (test.n_higher, test.n_lower) == (20, 0)
+    assert 0.0 < test.ci_low < test.mean_difference < test.ci_high
+
+
+def test_paired_test_counts_each_sign_and_its_interval_is_seeded_over_the_pairs() -> None:
+    """Differences +0.1, +0.1, -0.1, 0 over four scenes: 2 higher, 1 lower, 1 tie; the
+    interval is the bootstrap interval of those four differences (seed 0) and holds the
+    mean."""
+    rows = _rows({"nbv": [0.6, 0.7, 0.4, 0.5], "random": [0.5, 0.6, 0.5, 0.5]})
+    (test,) = paired_tests(rows, ["coverage_vs_control_mean"])
+    assert (test.n_higher, test.n_lower, test.n_ties, test.n_pairs) == (2, 1, 1, 4)
+    expected = bootstrap_ci(np.array([0.6, 0.7, 0.4, 0.5]) - np.array([0.5, 0.6, 0.5, 0.5]))
+    assert (test.ci_low, test.ci_high) == pytest.approx(expected)
+    assert test.ci_low <= test.mean_difference <= test.ci_high
 
 
 def test_paired_test_direction_of_a_lower_is_better_metric() -> None:

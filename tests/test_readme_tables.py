@@ -13,6 +13,7 @@ from applenbv.experiment.readme import (
     entry_sources,
     entry_trials,
     load_manifest,
+    paired_table,
     planners_table,
     render_entry,
     render_readme,
@@ -206,6 +207,42 @@ def test_margins_table_counts_each_episodes_first_moves_by_the_margin_they_were_
     )
     assert "| `nbv` | 3 | 1 | 1 | 2 | 3 |" in block
     assert "d. Moves from `docs/results/m/views.csv`" in block
+
+
+def test_paired_table_puts_the_higher_planner_first_and_pairs_trials_by_scene() -> None:
+    """Three planners on four scenes: one row per pair, the one with the higher mean control
+    voxel recall first, its differences paired by scene (not by row order) and counted by
+    sign; a scene only one planner ran is not paired; two leaf densities are an error."""
+    values = {
+        "nbv": [0.50, 0.60, 0.70, 0.40],
+        "nbv-gain": [0.55, 0.66, 0.69, 0.50],
+        "random": [0.30, 0.20, 0.40],
+    }
+    trials = []
+    for planner, vals in values.items():
+        for scene, v in enumerate(vals):
+            row = _trial(planner, control_voxel_recall_mean=v)
+            trials.append(
+                {**row, "scene": f"suite:orchard/{scene}", "seed": "0", "leaf_density": "0.0"}
+            )
+    trials.reverse()
+    lines = paired_table(trials, 3).splitlines()
+    assert lines[0].startswith("| pair | paired trials |")
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+    assert [r[0] for r in rows] == [
+        "`nbv-gain` vs `nbv`",
+        "`nbv` vs `random`",
+        "`nbv-gain` vs `random`",
+    ]
+    gain_nbv = rows[0]
+    assert gain_nbv[1] == "4"
+    assert gain_nbv[2].startswith("+0.050 [")  # (0.05 + 0.06 - 0.01 + 0.10) / 4
+    assert gain_nbv[3] == "3 / 1 / 0"
+    assert rows[1][1] == "3"
+    assert rows[1][3] == "3 / 0 / 0"
+    other = {**trials[0], "leaf_density": "0.3"}
+    with pytest.raises(ValueError, match="one leaf density"):
+        paired_table([*trials, other], 3)
 
 
 def test_replace_tables_rewrites_only_the_marked_blocks() -> None:

@@ -27,7 +27,12 @@ Table kinds
     ``margins``    one row per planner, from ``views.csv``: the moves made up to ``views`` per
                    episode, and for each unseen-canopy margin a move was planned with (largest
                    first: the preferred margin, then the fallback) how many of them and the true
-                   contacts they had (:class:`~applenbv.planners.base.MotionSafetyConfig`).
+                   contacts they had (:class:`~applenbv.planners.base.MotionSafetyConfig`);
+    ``paired``     one row per pair of planners at ``views`` moves, the one with the higher mean
+                   control voxel recall first: the trials paired on (scene, seed), the mean
+                   difference with its 95 % bootstrap interval over the pairs, on how many pairs
+                   the first is higher / lower / equal, and the two-sided Wilcoxon signed-rank
+                   p-value (:func:`~applenbv.experiment.stats.paired_tests`).
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from applenbv.experiment.stats import planner_order, summarize, value
+from applenbv.experiment.stats import paired_tests, planner_order, summarize, value
 from applenbv.experiment.tables import TRIAL_COLUMNS, VIEW_COLUMNS, read_rows
 
 __all__ = [
@@ -54,6 +59,7 @@ __all__ = [
     "entry_trials",
     "load_manifest",
     "main",
+    "paired_table",
     "render_entry",
     "render_readme",
     "replace_tables",
@@ -84,7 +90,8 @@ class TableEntry:
     directory : str
         Where they write, relative to the results directory.
     table : str
-        The table kind (``planners``, ``densities`` or ``stop``).
+        The table kind (a key of :data:`RENDERERS`: ``planners``, ``densities``, ``stop``,
+        ``margins`` or ``paired``).
     views : int
         The move count the table reports.
     description : str
@@ -361,6 +368,52 @@ def margins_table(views_rows: Rows, views: int) -> str:
     return _markdown(header, out)
 
 
+#: The metric of the ``paired`` table.
+PAIRED_METRIC = "control_voxel_recall_mean"
+
+
+def paired_table(trials: Rows, views: int) -> str:
+    """The ``paired`` table (see the module docstring) of ``trials.csv`` rows.
+
+    Raises
+    ------
+    ValueError
+        If the trials hold more than one leaf density at ``views`` (pairs are within one).
+    """
+    rows = _ok_at(trials, views)
+    densities = {r["leaf_density"] for r in rows}
+    if len(densities) > 1:
+        raise ValueError(
+            f"a paired table compares planners at one leaf density, got {sorted(densities)}"
+        )
+    planners = planner_order(r["planner"] for r in rows)
+    means = {p: _mean([r for r in rows if r["planner"] == p], PAIRED_METRIC) for p in planners}
+    out = []
+    for i, a in enumerate(planners):
+        for b in planners[i + 1 :]:
+            first, second = (b, a) if means[b] > means[a] else (a, b)
+            tests = paired_tests(rows, [PAIRED_METRIC], reference=first)
+            (test,) = [t for t in tests if t.baseline == second]
+            out.append(
+                [
+                    f"`{first}` vs `{second}`",
+                    str(test.n_pairs),
+                    f"{_fmt(test.mean_difference, '+.3f')} "
+                    f"[{_fmt(test.ci_low, '+.3f')}, {_fmt(test.ci_high, '+.3f')}]",
+                    f"{test.n_higher} / {test.n_lower} / {test.n_ties}",
+                    _fmt(test.p_value, ".2g"),
+                ]
+            )
+    header = (
+        "pair",
+        "paired trials",
+        "control voxel recall, first - second [95 % CI]",
+        "first higher / lower / equal",
+        "Wilcoxon p",
+    )
+    return _markdown(header, out)
+
+
 #: Table kind -> renderer of ``trials.csv`` rows (``views.csv`` rows for the kinds in
 #: :data:`VIEW_TABLES`) at a view count.
 RENDERERS: dict[str, Callable[[Rows, int], str]] = {
@@ -368,6 +421,7 @@ RENDERERS: dict[str, Callable[[Rows, int], str]] = {
     "densities": densities_table,
     "stop": stop_table,
     "margins": margins_table,
+    "paired": paired_table,
 }
 #: Table kinds rendered from ``views.csv`` instead of ``trials.csv``.
 VIEW_TABLES = frozenset({"margins"})

@@ -19,7 +19,9 @@ Paired tests (:func:`paired_tests`)
     otherwise) and the matched-pairs rank-biserial correlation as the effect size
     (:func:`rank_biserial`: ``(R+ - R-) / (R+ + R-)`` over the signed ranks of the non-zero
     differences ``nbv - baseline``; +1 means ``nbv`` is larger in every pair, -1 smaller).
-    When every pair ties the test is undefined and its p-value is NaN.
+    When every pair ties the test is undefined and its p-value is NaN. Each test also counts
+    the pairs where the reference is higher and lower, and gives a 95 % percentile bootstrap
+    interval of the mean difference (resampled over the pairs, seed 0).
 
 Curves (:func:`curves`)
     The same summary at every prefix ``views = 0 .. max(views)`` from ``curves.csv``.
@@ -304,6 +306,12 @@ class PairedTest:
     better : str
         ``"reference"``, ``"baseline"`` or ``"tie"`` by the metric's direction and the mean
         difference.
+    n_higher, n_lower : int
+        Pairs where ``reference - baseline`` is positive / negative (``n_higher + n_lower +
+        n_ties == n_pairs``).
+    ci_low, ci_high : float
+        95 % percentile bootstrap interval of the mean difference (:func:`bootstrap_ci`, seed
+        0: resampled over the pairs); NaN without pairs.
     """
 
     metric: str
@@ -319,6 +327,10 @@ class PairedTest:
     p_value: float
     rank_biserial: float
     better: str
+    n_higher: int
+    n_lower: int
+    ci_low: float
+    ci_high: float
 
 
 def _wilcoxon(differences: FloatArray) -> tuple[float, float]:
@@ -397,6 +409,7 @@ def _paired(
     d = x[keep] - y[keep]
     statistic, p_value = _wilcoxon(d)
     mean_d = float(np.mean(d)) if len(d) else math.nan
+    ci_low, ci_high = bootstrap_ci(d, seed=0)
     info = metric_info(column)
     if not len(d) or mean_d == 0.0:
         better = "tie"
@@ -418,6 +431,10 @@ def _paired(
         p_value=p_value,
         rank_biserial=rank_biserial(d),
         better=better,
+        n_higher=int(np.sum(d > 0.0)),
+        n_lower=int(np.sum(d < 0.0)),
+        ci_low=ci_low,
+        ci_high=ci_high,
     )
 
 
