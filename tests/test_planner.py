@@ -292,6 +292,26 @@ def test_strategies_are_named_and_unknown_ones_rejected() -> None:
         NbvPlanner(3)  # type: ignore[arg-type]
 
 
+def test_gain_candidates_are_the_bin_views_by_default_and_the_other_families_only_add() -> None:
+    """By default ``gain`` scores the bin views alone; turning the region-of-interest and
+    frontier families on adds candidates after them and leaves every bin view and its gain as
+    it was."""
+    vmap, cloud, spheres = scanned_map()
+    bins_only = NbvPlanner("gain", rays=(16, 12), seed=4)
+    every = NbvPlanner("gain", rays=(16, 12), seed=4, roi_views_per_apple=32, frontier_views=24)
+    assert bins_only.settings["roi_views_per_apple"] == 0
+    assert bins_only.settings["frontier_views"] == 0
+    assert bins_only.next_view(vmap, cloud, spheres) is not None
+    assert every.next_view(vmap, cloud, spheres) is not None
+    few, many = bins_only.last_candidates, every.last_candidates
+    assert set(few.kinds) == {"bin"}
+    assert set(many.kinds) == {"bin", "roi", "frontier"}
+    is_bin = np.array([k == "bin" for k in many.kinds])
+    assert len(few) == int(is_bin.sum()) > 0
+    np.testing.assert_array_equal(few.positions, many.positions[is_bin])
+    np.testing.assert_array_equal(few.gains, many.gains[is_bin])
+
+
 def test_gain_reads_the_map_in_place_and_scores_every_candidate_kind() -> None:
     vmap, cloud, spheres = scanned_map()
     planner = small_gain(seed=4)

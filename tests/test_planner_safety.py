@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 
@@ -267,12 +268,14 @@ def test_only_checkers_of_perception_record_swept_space(client: int) -> None:
 
 @pytest.mark.slow
 def test_orchard_moves_avoid_the_branch_they_never_saw() -> None:
-    """On suite:orchard/0 the second move of nbv-gain cut through a branch the map held no
-    voxel of (the diagnosis of the rule); with the rule on, no move touches anything."""
+    """On suite:orchard/0 the second move of nbv-gain with every candidate family (its region-
+    of-interest views included) cut through a branch the map held no voxel of (the diagnosis
+    of the rule); with the rule on, no move touches anything."""
     scene = resolve_scene("suite:orchard/0")
-    off = GainConfig(safety=MotionSafetyConfig(unknown_is_obstacle=False))
+    on = GainConfig(roi_views_per_apple=32, frontier_views=24)
+    off = dataclasses.replace(on, safety=MotionSafetyConfig(unknown_is_obstacle=False))
     unsafe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False, planner_config=off)
-    safe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False)
+    safe = run_episode(scene, "nbv-gain", max_views=2, keep_images=False, planner_config=on)
     assert unsafe.true_collisions > 0
     assert safe.true_collisions == 0
     assert safe.n_moves == 2

@@ -324,13 +324,15 @@ class NbvPlanner:
     min_gain : float
         "gain" returns None when no candidate reaches this (default 2.0).
     roi_views_per_apple : int
-        Region-of-interest views sampled per fitted apple of a cluster (default 32).
+        Region-of-interest views sampled per fitted apple of a cluster (default 0: the
+        default candidates are the bin views alone; 32 turns the family on as the selection
+        benchmark has it).
     roi_radius_range_m : (float, float)
         Distances of those views from their cluster centre (default (0.25, 0.5) m).
     cluster_distance_m : float
         Apples whose centres are closer than this form one cluster (default 0.1 m).
     frontier_views : int
-        Frontier views per call (default 24).
+        Frontier views per call (default 0; the selection benchmark uses 24).
     frontier_standoff_m : float
         Camera distance from a frontier voxel before the reach clamps (default 0.3 m).
     clearance_m : float
@@ -388,10 +390,10 @@ class NbvPlanner:
         roi_weight: float = 0.5,
         exploration_weight: float = 0.001,
         min_gain: float = 2.0,
-        roi_views_per_apple: int = 32,
+        roi_views_per_apple: int = 0,
         roi_radius_range_m: tuple[float, float] = (0.25, 0.5),
         cluster_distance_m: float = 0.1,
-        frontier_views: int = 24,
+        frontier_views: int = 0,
         frontier_standoff_m: float = 0.3,
         clearance_m: float = 0.03,
         visited_distance_m: float = 0.03,

@@ -14,7 +14,9 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nalgebra::{Point3, Vector3};
 use nbv_core::bins::bin_counts;
-use nbv_core::planner::{NbvPlanner, PlannerConfig, SphereObservation, Strategy};
+use nbv_core::planner::{
+    CandidateSettings, NbvPlanner, PlannerConfig, SphereObservation, Strategy,
+};
 use nbv_core::views::{look_at, view_for_bin, ReachLimits, ViewSettings};
 use nbv_core::voxel_map::VoxelMap;
 use rand::{Rng, SeedableRng};
@@ -201,7 +203,10 @@ fn bench(c: &mut Criterion) {
             inlier_indices: &[],
         })
         .collect();
-    let gain = config.with_strategy(Strategy::Gain);
+    // Every candidate family (the default is the bin views alone, too few for the target's
+    // >= 200 candidates).
+    let mut gain = config.with_strategy(Strategy::Gain);
+    gain.candidates = CandidateSettings::every_family();
     let mut probe = NbvPlanner::new(gain).unwrap();
     probe.next_view(Some(&map), &[], &bare).unwrap();
     let n = probe.last_candidates().len();

@@ -49,6 +49,10 @@
 //! gain reaches `min_gain`: then `None`. The score is the gain.
 //!
 //! # 4. Candidates of `gain`
+//! Three families; by default only the first (`roi_views_per_apple = 0`, `frontier_views = 0`):
+//! on both orchard suites the bin views alone gave the best coverage, recall and fewest contacts
+//! of any mix (README, *Measured here*), and the best few views of the exhaustive control there
+//! are bin views too. [`CandidateSettings::every_family`] turns the other two on (32 and 24).
 //! In this order:
 //! 1. **Bin views**: the view of every unvisited front bin of every apple fitted in this call, by
 //!    apple id then bin ([`crate::views::view_for_bin`], kind `bin`).
@@ -319,14 +323,15 @@ impl Default for GainModel {
 /// How the `gain` strategy makes its candidates (module docs, §4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CandidateSettings {
-    /// Region-of-interest views per fitted apple of a cluster; default 32.
+    /// Region-of-interest views per fitted apple of a cluster; default 0 (none; 32 in
+    /// [`CandidateSettings::every_family`]).
     pub roi_views_per_apple: usize,
     /// Distances of region-of-interest views from their cluster centre (metres), `0 < r0 <= r1`;
     /// default (0.25, 0.5).
     pub roi_radius_range_m: (f64, f64),
     /// Apples whose centres are closer than this are one cluster (metres), >= 0; default 0.1.
     pub cluster_distance_m: f64,
-    /// Frontier views per call; default 24.
+    /// Frontier views per call; default 0 (none; 24 in [`CandidateSettings::every_family`]).
     pub frontier_views: usize,
     /// Camera distance from a frontier voxel before the clamps (metres), > 0; default 0.3.
     pub frontier_standoff_m: f64,
@@ -338,15 +343,30 @@ pub struct CandidateSettings {
 }
 
 impl Default for CandidateSettings {
+    /// The bin views only (module docs, §4).
     fn default() -> Self {
         Self {
-            roi_views_per_apple: 32,
+            roi_views_per_apple: 0,
             roi_radius_range_m: (0.25, 0.5),
             cluster_distance_m: 0.1,
-            frontier_views: 24,
+            frontier_views: 0,
             frontier_standoff_m: 0.3,
             clearance_m: 0.03,
             visited_distance_m: 0.03,
+        }
+    }
+}
+
+impl CandidateSettings {
+    /// Every candidate family of §4: the bin views, 32 region-of-interest views per fitted
+    /// apple and 24 frontier views per call (the defaults before the bin views alone measured
+    /// better; the selection benchmark's candidate set).
+    #[must_use]
+    pub fn every_family() -> Self {
+        Self {
+            roi_views_per_apple: 32,
+            frontier_views: 24,
+            ..Self::default()
         }
     }
 }

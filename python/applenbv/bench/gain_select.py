@@ -7,8 +7,10 @@ five seed apples, 40 leaf discs around them and a backdrop at x = 1.1 m), scanne
 apple hits labelled ``LABEL_APPLE`` and the rest ``LABEL_OTHER``. The seed apples serve as the
 fitted spheres (the section times the selection, not the fit).
 
-* ours: one ``next_view`` of a fresh ``NbvPlanner("gain")`` -- candidate generation (bin views,
-  region-of-interest samples, frontier views), the gain grid and the ray casting through the
+* ours: one ``next_view`` of a fresh ``NbvPlanner("gain")`` with every family -- candidate
+  generation (bin views, region-of-interest samples, frontier views: every family, as the core's
+  ``CandidateSettings::every_family``; the planner's default, the bin views alone, gives too few
+  for the target's candidate count), the gain grid and the ray casting through the
   map, in Rust on every core -- with the default 32 x 24 rays and with 16 x 12 (the same
   candidates: the rays do not change the random draws);
 * the peer: :func:`applenbv.bench.numpy_gain.select`, the scorer of the numpy ``nbv-gain``
@@ -74,6 +76,11 @@ SHOULDER = np.array([0.0, 0.0, _core.UR5E_SHOULDER_HEIGHT_M])
 TARGET_MEDIAN_MS = 10.0
 TARGET_RATIO = 10.0
 MIN_CANDIDATES = 200
+#: The candidate families of the section, every one (the core's
+#: ``CandidateSettings::every_family``): region-of-interest views per fitted apple and frontier
+#: views besides the bin views.
+ROI_VIEWS_PER_APPLE = 32
+FRONTIER_VIEWS = 24
 #: Ray grids of ours, the default first.
 RAY_GRIDS: tuple[tuple[int, int], ...] = ((32, 24), (16, 12))
 PEER = "numpy nbv-gain scorer"
@@ -175,8 +182,19 @@ class GainChoice:
     stages_ms: Mapping[str, float] | None = None
 
 
+def _every_family(seed: int, rays: tuple[int, int] = (32, 24)) -> _core.NbvPlanner:
+    """A fresh ``NbvPlanner("gain")`` with every candidate family (module docstring)."""
+    return _core.NbvPlanner(
+        "gain",
+        seed=seed,
+        rays=rays,
+        roi_views_per_apple=ROI_VIEWS_PER_APPLE,
+        frontier_views=FRONTIER_VIEWS,
+    )
+
+
 def _ours(job: GainJob, rays: tuple[int, int], seed: int) -> GainChoice:
-    planner = _core.NbvPlanner("gain", seed=seed, rays=rays)
+    planner = _every_family(seed, rays)
     planner.next_view(job.voxel_map, job.cloud, list(job.spheres))
     gains = np.asarray(planner.last_candidates.gains, dtype=np.float64)
     chosen = int(np.nanargmax(gains)) if np.isfinite(gains).any() else -1
@@ -229,7 +247,7 @@ def gain_section(seed: int = 0) -> SectionSpec:
     vmap = leafy_map()
     cloud = np.ascontiguousarray(vmap.occupied_point_means())
     spheres = tuple(BenchSphere(c, SEED_RADIUS_M, np.zeros(0, np.int64)) for c in SEED_APPLES)
-    probe = _core.NbvPlanner("gain", seed=seed)
+    probe = _every_family(seed)
     probe.next_view(vmap, cloud, list(spheres))
     candidates = probe.last_candidates
     if len(candidates) < MIN_CANDIDATES:

@@ -1,7 +1,9 @@
 """``nbv-gain``: the core's occlusion-aware information gain (``"gain"`` strategy).
 
-Candidates: the bin views of every fitted apple, views sampled on spheres around clusters of
-apples and frontier views of the workspace box; each is scored by casting rays through the
+Candidates: by default the bin views of every fitted apple; views sampled on spheres around
+clusters of apples (``roi_views_per_apple``) and frontier views of the workspace box
+(``frontier_views``) on request (on both orchard suites the bin views alone measured best:
+README, *Measured here*). Each is scored by casting rays through the
 labelled map, where occupied voxels of any class block a ray and unknown voxels attenuate it
 (see :class:`applenbv.NbvPlanner` for the model). The best one is taken; the planner stops when
 no candidate reaches :attr:`GainConfig.min_gain`.
@@ -62,13 +64,13 @@ class GainConfig(PlannerConfig):
     min_gain : float
         The planner stops when no candidate reaches this gain, default 2.0.
     roi_views_per_apple : int
-        Region-of-interest views sampled per fitted apple, default 32.
+        Region-of-interest views sampled per fitted apple, default 0 (none).
     roi_radius_range_m : tuple of float
         Their distances from the cluster centre (m), default (0.25, 0.5).
     cluster_distance_m : float
         Apples closer than this form one cluster (m), default 0.1.
     frontier_views : int
-        Frontier views per selection, default 24.
+        Frontier views per selection, default 0 (none).
     frontier_standoff_m : float
         Camera distance from a frontier voxel (m), default 0.3.
     clearance_m : float

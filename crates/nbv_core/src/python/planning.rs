@@ -561,8 +561,8 @@ impl NbvPlanner {
             hfov_rad=1.0890854532444306, image_aspect=0.75, far_m=1.0, rays=(32, 24), \
             workspace_min_m=None, workspace_max_m=None, unknown_transmission=0.98, \
             min_visibility=0.01, roi_margin_m=0.02, surface_weight=1.0, roi_weight=0.5, \
-            exploration_weight=0.001, min_gain=2.0, roi_views_per_apple=32, \
-            roi_radius_range_m=(0.25, 0.5), cluster_distance_m=0.1, frontier_views=24, \
+            exploration_weight=0.001, min_gain=2.0, roi_views_per_apple=0, \
+            roi_radius_range_m=(0.25, 0.5), cluster_distance_m=0.1, frontier_views=0, \
             frontier_standoff_m=0.3, clearance_m=0.03, visited_distance_m=0.03, \
             max_grid_cells=134217728, exploration_ray_stride=4, min_bin_fill=None, \
             canopy_margin_m=None)"
