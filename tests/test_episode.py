@@ -15,8 +15,11 @@ from applenbv.geometry import fibonacci_directions
 from applenbv.metrics import evaluate_episode
 from applenbv.pipeline import Estimator
 from applenbv.planners import ControlConfig, NbvConfig, PlannerState, RandomConfig, ViewRequest
-from applenbv.planners.base import MotionSafetyConfig
-from applenbv.planners.safety import unknown_canopy_centers
+from applenbv.planners.base import MotionSafetyConfig, PlanningAttempt
+from applenbv.planners.safety import (
+    unknown_canopy_centers,
+    unknown_canopy_centers_with_exempt_ends,
+)
 from applenbv.protocols import PerceivedObstacles, ScanLike
 from applenbv.records import ViewRecord
 from applenbv.results import write_outputs
@@ -604,6 +607,57 @@ def test_moves_are_planned_against_what_was_perceived_and_true_contacts_are_coun
     assert oracle.planned_against == [None, None]
     with pytest.raises(ValueError, match="planning_world must be 'perceived' or 'true'"):
         EpisodeConfig(planning_world="both")  # type: ignore[arg-type]
+
+
+def test_exempt_ends_plan_once_more_in_the_larger_canopy_less_its_cells_at_the_paths_ends() -> None:
+    """With ``ends_exempt_radius_m``, a move that finds no way in the preferred canopy is
+    planned again in it less the cells near the camera's start and goal (those of the canopy
+    margin stay), with the preferred budget, before the fallback; the record says so. Without
+    the radius the attempts are the two margins as before."""
+    safety = MotionSafetyConfig(
+        canopy_margin_m=0.15,
+        preferred_canopy_margin_m=0.3,
+        ends_exempt_radius_m=0.2,
+        planning_checks=900,
+        preferred_planning_checks=300,
+    )
+    assert safety.planning_attempts == (
+        PlanningAttempt(0.3),
+        PlanningAttempt(0.3, 0.2),
+        PlanningAttempt(0.15),
+    )
+    assert MotionSafetyConfig().planning_attempts == (PlanningAttempt(0.3), PlanningAttempt(0.15))
+    single = MotionSafetyConfig(preferred_canopy_margin_m=None, ends_exempt_radius_m=0.2)
+    assert single.planning_attempts == (PlanningAttempt(0.15),)
+    config = EpisodeConfig(planner_config=NbvConfig(safety=safety))
+    # request 0: move 1 in the whole larger canopy (fails), 1: with the ends exempt (reached);
+    # 2: move 2 in the whole larger canopy (reached); 3, 4, 5: move 3 in all three (fail)
+    world = FakeWorld(APPLES, fail_requests={0, 3, 4, 5})
+    expected: list[np.ndarray] = []
+
+    def observe(record: ViewRecord, scan: object, estimator: Estimator) -> None:
+        if record.index == 0:
+            ends = np.array([record.camera_position, POSITIONS[0]])
+            expected.append(
+                unknown_canopy_centers_with_exempt_ends(estimator.voxel_map, 0.15, 0.3, ends, 0.2)
+            )
+            expected.append(unknown_canopy_centers(estimator.voxel_map, 0.15))
+            expected.append(unknown_canopy_centers(estimator.voxel_map, 0.3))
+
+    planner = ScriptedPlanner(POSITIONS[:3])
+    result = Episode(_scene(), planner, config=config, world=world).run(observer=observe)
+    worlds = [(v.reached, v.planning_margin_m, v.planning_ends_exempt_m) for v in result.views]
+    assert worlds == [(True, None, None), (True, 0.3, 0.2), (True, 0.3, None), (False, 0.15, None)]
+    assert world.budgets == [300, 300, 300, 300, 300, 900]
+    exempt, inner, outer = expected
+    assert len(inner) < len(exempt) < len(outer)
+    planned = world.planned_against[1]
+    assert isinstance(planned, PerceivedObstacles)
+    n_occupied = result.views[0].n_occupied
+    np.testing.assert_array_equal(planned.voxel_centers_in_world[n_occupied:], exempt)
+    assert result.views[1].to_json()["planning_ends_exempt_m"] == 0.2
+    with pytest.raises(ValueError, match="ends_exempt_radius_m must be None or"):
+        MotionSafetyConfig(ends_exempt_radius_m=-1.0)
 
 
 def test_a_preferred_margin_plans_each_move_in_the_larger_canopy_first_then_falls_back() -> None:

@@ -18,7 +18,11 @@ from applenbv.planners.base import MotionSafetyConfig, motion_safety_of
 from applenbv.planners.gain import GainConfig
 from applenbv.planners.nbv import NbvConfig
 from applenbv.planners.random import RandomConfig
-from applenbv.planners.safety import UnseenCanopy, unknown_canopy_centers
+from applenbv.planners.safety import (
+    UnseenCanopy,
+    unknown_canopy_centers,
+    unknown_canopy_centers_with_exempt_ends,
+)
 from applenbv.world.robot import UR5e, plan_motion
 from applenbv.world.robot import collision as collision_module
 from applenbv.world.robot.collision import (
@@ -84,6 +88,34 @@ def test_unseen_canopy_is_the_unknown_cells_within_the_margin_of_an_occupied_vox
         UnseenCanopy(vmap, math.nan)
     with pytest.raises(ValueError, match="MAX_CANOPY_CELLS"):
         unknown_canopy_centers(vmap, 2.5)  # a 5 m cube around the wall
+
+
+def test_exempt_ends_keep_the_inner_canopy_and_the_outer_one_away_from_the_ends() -> None:
+    """The cells of the world with exempt ends are, set for set, the inner canopy and the outer
+    canopy's cells farther than the radius from both ends (brute force), once each, in key
+    order; radius 0 gives the outer canopy, a huge one the inner."""
+    vmap = wall_map()
+    inner, outer = unknown_canopy_centers(vmap, 0.03), unknown_canopy_centers(vmap, 0.08)
+    ends = np.array([[0.45, 0.0, 0.5], [0.6, 0.05, 0.45]])
+    cells = unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, 0.06)
+    far = np.min(np.linalg.norm(outer[:, None, :] - ends[None, :, :], axis=2), axis=1) > 0.06
+
+    def keys(c: np.ndarray) -> set[tuple[int, ...]]:
+        return {tuple(k) for k in np.floor(c / VOXEL_M).astype(int)}
+
+    assert keys(cells) == keys(inner) | keys(outer[far])
+    assert len(keys(cells)) == len(cells)
+    ordered = np.floor(cells / VOXEL_M).astype(int)
+    assert [tuple(k) for k in ordered] == sorted(tuple(k) for k in ordered)
+    assert len(inner) < len(cells) < len(outer)
+    np.testing.assert_allclose(
+        unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, 0.0), outer
+    )
+    np.testing.assert_allclose(
+        unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, 10.0), inner
+    )
+    with pytest.raises(ValueError, match="margin_m"):
+        unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, -0.1)
 
 
 def test_perceived_obstacles_hold_the_unknown_canopy_only_when_asked() -> None:

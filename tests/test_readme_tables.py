@@ -207,6 +207,16 @@ def test_margins_table_counts_each_episodes_first_moves_by_the_margin_they_were_
     )
     assert "| `nbv` | 3 | 1 | 1 | 2 | 3 |" in block
     assert "d. Moves from `docs/results/m/views.csv`" in block
+    # a move planned with the path's ends exempt is a column of its own, after its margin's
+    rows[1] = view("a", 1, 0.3, 1, planning_ends_exempt_m=0.3)
+    rows.append(view("b", 2, 0.3, 0))
+    write_rows(tmp_path / "m" / "views.csv", rows, VIEW_COLUMNS)
+    block = render_entry(entry, tmp_path)
+    assert (
+        "| planner | moves | planned at 0.30 m | their true contacts | planned at 0.30 m, "
+        "0.30 m of the ends exempt | their true contacts | planned at 0.15 m |" in block
+    )
+    assert "| `nbv` | 4 | 1 | 0 | 1 | 1 | 2 | 3 |" in block
 
 
 def test_paired_table_puts_the_higher_planner_first_and_pairs_trials_by_scene() -> None:

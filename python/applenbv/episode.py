@@ -40,6 +40,7 @@ from applenbv.planners.base import (
     Planner,
     PlannerConfig,
     PlannerContext,
+    PlanningAttempt,
     ViewRequest,
     make_planner,
     motion_safety_of,
@@ -402,38 +403,46 @@ class _Runner:
             if request is None:
                 return "planner"
             attempts += 1
-            move, margin = self._move_to(request, times)
+            move, attempt = self._move_to(request, times)
             if move.success:
                 self.n_moves += 1
                 errors = (float(move.position_error_m), float(move.angle_error_rad))
                 self._scan_and_record(
-                    request, "move", times, errors, int(move.true_collisions), margin
+                    request, "move", times, errors, int(move.true_collisions), attempt
                 )
             else:
                 self.estimator.mark_unreachable(request)
                 record = self._record(
-                    request, "move", times, reached=False, reason=move.reason, margin=margin
+                    request, "move", times, reached=False, reason=move.reason, attempt=attempt
                 )
                 self._notify(record, None)
 
     def _move_to(
         self, request: ViewRequest, times: dict[str, float]
-    ) -> tuple[MoveLike, float | None]:
-        """Move to ``request``: planned against the perceived world with each canopy margin of
-        the motion safety (:attr:`MotionSafetyConfig.planning_margins_m`) in turn until one
-        finds a way, or against the true world. Returns the last move and its margin; adds
+    ) -> tuple[MoveLike, PlanningAttempt]:
+        """Move to ``request``: planned against the perceived world in each planning world of
+        the motion safety (:attr:`MotionSafetyConfig.planning_attempts`) in turn until one
+        finds a way, or against the true world. Returns the last move and its attempt; adds
         the obstacle, IK, motion and contact times of every attempt to ``times``."""
         safety = self.episode.motion_safety
-        margins = safety.planning_margins_m if self.cfg.planning_world == "perceived" else (None,)
+        perceived = self.cfg.planning_world == "perceived"
+        attempts = safety.planning_attempts if perceived else (PlanningAttempt(None),)
         for stage in ("obstacles_ms", "ik_ms", "motion_ms", "contacts_ms"):
             times[stage] = 0.0
-        for margin in margins:
+        start, _ = self.world.camera_pose()
+        ends = np.array([start, request.position], dtype=np.float64)
+        for attempt in attempts:
+            margin = attempt.margin_m
             obstacles_start = time.perf_counter()
-            obstacles = (
-                self._perceived_obstacles(margin, safety.voxel_padding_m)
-                if self.cfg.planning_world == "perceived"
-                else None
-            )
+            obstacles = None
+            if perceived and attempt.ends_exempt_m is not None and margin is not None:
+                obstacles = self.estimator.perceived_obstacles(
+                    unknown_margin_m=safety.canopy_margin_m,
+                    voxel_padding_m=safety.voxel_padding_m,
+                    exempt_ends=(margin, ends, attempt.ends_exempt_m),
+                )
+            elif perceived:
+                obstacles = self._perceived_obstacles(margin, safety.voxel_padding_m)
             perceived_ms = 1000.0 * (time.perf_counter() - obstacles_start)
             move: MoveLike = self.world.move_camera_to(
                 request.position,
@@ -448,7 +457,7 @@ class _Runner:
             times["contacts_ms"] += float(getattr(move, "contacts_ms", 0.0))
             if move.success:
                 break
-        return move, margin
+        return move, attempt
 
     def _perceived_obstacles(self, margin: float | None, padding_m: float) -> PerceivedObstacles:
         """The estimator's perceived obstacles with unseen-canopy margin ``margin`` and voxel
@@ -468,7 +477,7 @@ class _Runner:
         times: dict[str, float],
         errors: tuple[float, float],
         true_collisions: int = 0,
-        margin: float | None = None,
+        attempt: PlanningAttempt | None = None,
     ) -> None:
         render_start = time.perf_counter()
         frame = self.world.render()
@@ -492,7 +501,7 @@ class _Runner:
             n_points_added=update.n_points_added,
             errors=errors,
             true_collisions=true_collisions,
-            margin=margin,
+            attempt=attempt,
         )
         self._notify(record, scan)
 
@@ -508,7 +517,7 @@ class _Runner:
         n_points_added: int = 0,
         errors: tuple[float, float] = (float("nan"), float("nan")),
         true_collisions: int = 0,
-        margin: float | None = None,
+        attempt: PlanningAttempt | None = None,
     ) -> ViewRecord:
         target = request.target
         record = ViewRecord(
@@ -530,7 +539,8 @@ class _Runner:
             position_error_m=errors[0],
             angle_error_rad=errors[1],
             true_collisions=true_collisions,
-            planning_margin_m=margin,
+            planning_margin_m=None if attempt is None else attempt.margin_m,
+            planning_ends_exempt_m=None if attempt is None else attempt.ends_exempt_m,
         )
         self.views.append(record)
         return record

@@ -29,7 +29,10 @@ import numpy.typing as npt
 from applenbv._core import LABEL_APPLE, LABEL_OTHER, Sphere, VoxelMap, bin_counts, fit_spheres
 from applenbv.geometry import FloatArray, IntArray
 from applenbv.planners.base import Planner, PlannerState, ViewRequest
-from applenbv.planners.safety import unknown_canopy_centers
+from applenbv.planners.safety import (
+    unknown_canopy_centers,
+    unknown_canopy_centers_with_exempt_ends,
+)
 from applenbv.protocols import PerceivedObstacles, ScanLike
 
 __all__ = [
@@ -359,6 +362,7 @@ class Estimator:
         *,
         unknown_margin_m: float | None = None,
         voxel_padding_m: float = 0.0,
+        exempt_ends: tuple[float, FloatArray, float] | None = None,
     ) -> PerceivedObstacles:
         """The obstacles the arm should plan its next move against: what was perceived.
 
@@ -375,6 +379,11 @@ class Estimator:
             Growth of every voxel cube on each side (m, >= 0), default 0: the obstacles' cube
             edge :attr:`~applenbv.protocols.PerceivedObstacles.voxel_size_m` is the map's voxel
             size plus twice this.
+        exempt_ends : (float, (E, 3) array, float) or None, keyword-only
+            ``(outer_margin_m, ends, radius_m)``: with ``unknown_margin_m``, also the cells of
+            the larger unseen canopy of ``outer_margin_m`` that lie farther than ``radius_m``
+            from every point of ``ends``
+            (:func:`~applenbv.planners.safety.unknown_canopy_centers_with_exempt_ends`).
 
         Returns
         -------
@@ -394,7 +403,13 @@ class Estimator:
                 f"voxel_padding_m must be a non-negative number (m), got {voxel_padding_m}"
             )
         voxels = np.asarray(self._map.occupied_centers(), dtype=np.float64).reshape(-1, 3)
-        if unknown_margin_m is not None:
+        if unknown_margin_m is not None and exempt_ends is not None:
+            outer_margin, ends, radius = exempt_ends
+            unknown = unknown_canopy_centers_with_exempt_ends(
+                self._map, unknown_margin_m, outer_margin, ends, radius
+            )
+            voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
+        elif unknown_margin_m is not None:
             unknown = unknown_canopy_centers(self._map, unknown_margin_m)  # checks the margin
             voxels = np.ascontiguousarray(np.concatenate([voxels, unknown]))
         centres = np.array([s.center for s in self._spheres], dtype=np.float64).reshape(-1, 3)

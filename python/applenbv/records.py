@@ -104,6 +104,10 @@ class ViewRecord:
         one that found a way, for a reached move; see
         :attr:`applenbv.planners.base.MotionSafetyConfig.planning_margins_m`); None for the
         start scan and for a planning world without unseen canopy.
+    planning_ends_exempt_m : float or None
+        The radius around the path's ends left out of that world's canopy (see
+        :attr:`applenbv.planners.base.MotionSafetyConfig.ends_exempt_radius_m`); None when
+        nothing was left out.
     """
 
     index: int
@@ -125,6 +129,7 @@ class ViewRecord:
     angle_error_rad: float = float("nan")
     true_collisions: int = 0
     planning_margin_m: float | None = None
+    planning_ends_exempt_m: float | None = None
 
     def to_json(self) -> dict[str, object]:
         """The record as a JSON-ready dict (the ``views`` entries of result.json)."""
@@ -151,4 +156,5 @@ class ViewRecord:
             "angle_error_rad": self.angle_error_rad,
             "true_collisions": self.true_collisions,
             "planning_margin_m": self.planning_margin_m,
+            "planning_ends_exempt_m": self.planning_ends_exempt_m,
         }

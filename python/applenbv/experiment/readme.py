@@ -25,9 +25,10 @@ Table kinds
                    diameter MAE, signed diameter error, the 95 % diameter interval's coverage,
                    absolute volume error, recall;
     ``margins``    one row per planner, from ``views.csv``: the moves made up to ``views`` per
-                   episode, and for each unseen-canopy margin a move was planned with (largest
-                   first: the preferred margin, then the fallback) how many of them and the true
-                   contacts they had (:class:`~applenbv.planners.base.MotionSafetyConfig`);
+                   episode, and for each planning world a move was planned in (largest margin
+                   first: the preferred margin, the same with the path's ends exempt, then the
+                   fallback) how many of them and the true contacts they had
+                   (:class:`~applenbv.planners.base.MotionSafetyConfig`);
     ``paired``     one row per pair of planners at ``views`` moves, the one with the higher mean
                    control voxel recall first: the trials paired on (scene, seed), the mean
                    difference with its 95 % bootstrap interval over the pairs, on how many pairs
@@ -328,6 +329,14 @@ def stop_table(trials: Rows, views: int) -> str:
     return _markdown(header, out)
 
 
+def _planning_world(row: Mapping[str, str]) -> tuple[float, float] | None:
+    """``(margin, ends exempt)`` of a move's planning world (exempt -1 when none), or None."""
+    if not row["planning_margin_m"]:
+        return None
+    exempt = row.get("planning_ends_exempt_m") or ""
+    return (float(row["planning_margin_m"]), float(exempt) if exempt else -1.0)
+
+
 def margins_table(views_rows: Rows, views: int) -> str:
     """The ``margins`` table (see the module docstring) of ``views.csv`` rows."""
     moves: dict[str, list[Mapping[str, str]]] = {}
@@ -341,30 +350,23 @@ def margins_table(views_rows: Rows, views: int) -> str:
             for rows in episodes.values()
             for m in sorted(rows, key=lambda r: int(r["index"]))[:views]
         ]
-    margins = sorted(
-        {
-            float(m["planning_margin_m"])
-            for ms in moves.values()
-            for m in ms
-            if m["planning_margin_m"]
-        },
-        reverse=True,
+    # largest margin first; of one margin, the whole world before the one with exempt ends
+    worlds = sorted(
+        {w for ms in moves.values() for m in ms if (w := _planning_world(m)) is not None},
+        key=lambda w: (-w[0], w[1]),
     )
     out = []
     for planner, mine in moves.items():
         row = [f"`{planner}`", str(len(mine))]
-        for margin in margins:
-            at = [
-                m
-                for m in mine
-                if m["planning_margin_m"] and float(m["planning_margin_m"]) == margin
-            ]
+        for world in worlds:
+            at = [m for m in mine if _planning_world(m) == world]
             contacts = sum(int(m["collisions"]) for m in at)
             row += [str(len(at)), str(contacts)]
         out.append(row)
     header = ["planner", "moves"]
-    for margin in margins:
-        header += [f"planned at {margin:.2f} m", "their true contacts"]
+    for margin, exempt in worlds:
+        ends = "" if exempt < 0 else f", {exempt:.2f} m of the ends exempt"
+        header += [f"planned at {margin:.2f} m{ends}", "their true contacts"]
     return _markdown(header, out)
 
 

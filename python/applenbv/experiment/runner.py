@@ -240,6 +240,7 @@ def _view_rows(run: RunSpec, result: EpisodeResult) -> list[Row]:
             n_spheres=view.n_spheres,
             collisions=view.true_collisions,
             planning_margin_m=view.planning_margin_m,
+            planning_ends_exempt_m=view.planning_ends_exempt_m,
         )
         for stage in STAGES:
             row[f"{stage}_ms"] = getattr(view.times, f"{stage}_ms")

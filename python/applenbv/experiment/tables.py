@@ -97,6 +97,7 @@ VIEW_COLUMNS: tuple[str, ...] = (
     "n_spheres",
     "collisions",
     "planning_margin_m",
+    "planning_ends_exempt_m",
     *(f"{stage}_ms" for stage in STAGES),
 )
 
@@ -111,7 +112,8 @@ CONTROL_COLUMNS: tuple[str, ...] = (
     "seconds",
 )
 #: Columns added to the tables after results were first committed (the ``obstacles`` and
-#: ``contacts`` stages of :data:`~applenbv.records.STAGES`, the views' ``planning_margin_m``):
+#: ``contacts`` stages of :data:`~applenbv.records.STAGES`, the views' ``planning_margin_m`` and
+#: ``planning_ends_exempt_m``):
 #: :func:`read_rows` still reads a file without some of them (they read empty), so an older
 #: output directory resumes and reports.
 ADDED_COLUMNS: frozenset[str] = frozenset(
@@ -122,6 +124,7 @@ ADDED_COLUMNS: frozenset[str] = frozenset(
             for suffix in ("", "_total")
         ),
         "planning_margin_m",
+        "planning_ends_exempt_m",
     }
 )
 #: Columns whose values depend on the machine's speed (left out of reproducibility checks).

@@ -45,6 +45,7 @@ __all__ = [
     "PlannerConfig",
     "PlannerContext",
     "PlannerState",
+    "PlanningAttempt",
     "ReachConfig",
     "ViewRequest",
     "bin_view",
@@ -99,6 +100,23 @@ class ReachConfig:
         p = np.asarray(position, dtype=np.float64)
         near = float(np.linalg.norm(p - self.shoulder_in_world(robot_base))) <= self.reach_m
         return near and float(p[2]) >= self.min_z_m
+
+
+@dataclass(frozen=True)
+class PlanningAttempt:
+    """One planning world of a move (:attr:`MotionSafetyConfig.planning_attempts`).
+
+    Attributes
+    ----------
+    margin_m : float or None
+        The unseen-canopy margin (m) of the world; None: no unseen canopy.
+    ends_exempt_m : float or None
+        When set, the canopy cells within this distance (m) of the camera's start and goal
+        positions are left out, except those within :attr:`MotionSafetyConfig.canopy_margin_m`.
+    """
+
+    margin_m: float | None
+    ends_exempt_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -159,6 +177,15 @@ class MotionSafetyConfig:
         100 000, a quarter: that world often holds no way at all, and a search that cannot
         succeed should not cost what one that can (the same one-off measurement: most
         successful searches took far fewer checks). None: 5 s of wall time.
+    ends_exempt_radius_m : float or None
+        With a radius (m, >= 0) and a preferred margin, a move that finds no way in the
+        preferred canopy is planned once more before the fallback: in the preferred canopy
+        less its cells within this radius of the camera's start and goal positions (where only
+        the cells of :attr:`canopy_margin_m` count), with the preferred budget. The arm then
+        keeps the preferred margin along the path and comes nearer the tree only around the
+        views it leaves and reaches (the true contacts left were mid-path: ``nbv-gain``'s on
+        ``suite:orchard`` at 10-88 % of their paths, 0.17-0.30 m from the nearest occupied
+        voxel, all on fallback moves). Default None: no such attempt.
     """
 
     unknown_is_obstacle: bool = True
@@ -167,6 +194,7 @@ class MotionSafetyConfig:
     preferred_canopy_margin_m: float | None = 0.30
     planning_checks: int | None = 400_000
     preferred_planning_checks: int | None = 100_000
+    ends_exempt_radius_m: float | None = None
 
     def __post_init__(self) -> None:
         """Check the values."""
@@ -188,6 +216,14 @@ class MotionSafetyConfig:
             raise ValueError(
                 "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
                 f">= 0 (m), got {preferred!r}"
+            )
+        exempt = self.ends_exempt_radius_m
+        if exempt is not None and (
+            isinstance(exempt, bool) or not math.isfinite(exempt) or exempt < 0.0
+        ):
+            raise ValueError(
+                "MotionSafetyConfig.ends_exempt_radius_m must be None or a finite distance "
+                f">= 0 (m), got {exempt!r}"
             )
         for name in ("planning_checks", "preferred_planning_checks"):
             value = getattr(self, name)
@@ -214,6 +250,18 @@ class MotionSafetyConfig:
         if not self.unknown_is_obstacle or preferred is None or preferred <= self.canopy_margin_m:
             return (self.unknown_margin_m,)
         return (preferred, self.canopy_margin_m)
+
+    @property
+    def planning_attempts(self) -> tuple[PlanningAttempt, ...]:
+        """The planning worlds a move is planned in, in order, until one finds a way: one per
+        margin of :attr:`planning_margins_m`, with the preferred margin tried a second time
+        with the path's ends exempt (:attr:`ends_exempt_radius_m`) before the fallback when
+        a radius is set."""
+        margins = self.planning_margins_m
+        attempts = [PlanningAttempt(m) for m in margins]
+        if len(margins) > 1 and self.ends_exempt_radius_m is not None:
+            attempts.insert(1, PlanningAttempt(margins[0], self.ends_exempt_radius_m))
+        return tuple(attempts)
 
     def planning_checks_for(self, margin_m: float | None) -> int | None:
         """The check budget of the attempt planned with canopy margin ``margin_m`` (one of

@@ -30,6 +30,7 @@ __all__ = [
     "WRIST_OFFSETS_M",
     "UnseenCanopy",
     "unknown_canopy_centers",
+    "unknown_canopy_centers_with_exempt_ends",
 ]
 
 #: Most cells of the grown box of a map's occupied voxels :func:`unknown_canopy_centers` works
@@ -102,3 +103,35 @@ def unknown_canopy_centers(voxel_map: VoxelMap, margin_m: float) -> FloatArray:
     margin = _check_margin(margin_m)
     keys = np.asarray(voxel_map.unknown_near_occupied(margin), dtype=np.int64).reshape(-1, 3)
     return np.ascontiguousarray((keys + 0.5) * float(voxel_map.voxel_size_m), dtype=np.float64)
+
+
+def unknown_canopy_centers_with_exempt_ends(
+    voxel_map: VoxelMap,
+    margin_m: float,
+    outer_margin_m: float,
+    ends: FloatArray,
+    exempt_radius_m: float,
+) -> FloatArray:
+    """The unseen canopy of ``margin_m`` and the cells of the larger one of ``outer_margin_m``
+    that lie farther than ``exempt_radius_m`` from every point of ``ends`` ``(E, 3)`` (m): a
+    path's world that keeps the larger margin except around its ends
+    (:attr:`applenbv.planners.base.MotionSafetyConfig.ends_exempt_radius_m`). Centres as
+    :func:`unknown_canopy_centers`, ``(U, 3)`` in key order, each cell once.
+
+    Raises
+    ------
+    ValueError
+        If a margin or the radius is negative or not finite, as :func:`unknown_canopy_centers`.
+    """
+    radius = _check_margin(exempt_radius_m)
+    inner = unknown_canopy_centers(voxel_map, margin_m)
+    outer = unknown_canopy_centers(voxel_map, outer_margin_m)
+    points = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
+    keep = np.ones(len(outer), dtype=bool)
+    for point in points:
+        offset = outer - point
+        keep &= np.einsum("ij,ij->i", offset, offset) > radius * radius
+    size = float(voxel_map.voxel_size_m)
+    keys = np.floor(np.concatenate([inner, outer[keep]]) / size).astype(np.int64)
+    unique = np.unique(keys, axis=0)
+    return np.ascontiguousarray((unique + 0.5) * size, dtype=np.float64)
