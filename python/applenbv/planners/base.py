@@ -209,22 +209,15 @@ class MotionSafetyConfig:
                 raise ValueError(
                     f"MotionSafetyConfig.{name} must be a finite distance >= 0 (m), got {value!r}"
                 )
-        preferred = self.preferred_canopy_margin_m
-        if preferred is not None and (
-            isinstance(preferred, bool) or not math.isfinite(preferred) or preferred < 0.0
-        ):
-            raise ValueError(
-                "MotionSafetyConfig.preferred_canopy_margin_m must be None or a finite distance "
-                f">= 0 (m), got {preferred!r}"
-            )
-        exempt = self.ends_exempt_radius_m
-        if exempt is not None and (
-            isinstance(exempt, bool) or not math.isfinite(exempt) or exempt < 0.0
-        ):
-            raise ValueError(
-                "MotionSafetyConfig.ends_exempt_radius_m must be None or a finite distance "
-                f">= 0 (m), got {exempt!r}"
-            )
+        for name in ("preferred_canopy_margin_m", "ends_exempt_radius_m"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool) or not math.isfinite(value) or value < 0.0
+            ):
+                raise ValueError(
+                    f"MotionSafetyConfig.{name} must be None or a finite distance >= 0 (m), "
+                    f"got {value!r}"
+                )
         for name in ("planning_checks", "preferred_planning_checks"):
             value = getattr(self, name)
             if value is not None and (
