@@ -217,15 +217,16 @@ def test_csv_round_trip_is_exact_and_drops_cut_rows(tmp_path: Path) -> None:
 
 def test_a_table_written_before_the_added_timing_columns_is_still_read(tmp_path: Path) -> None:
     """A file whose header is the current columns less ADDED_COLUMNS (the results committed
-    before the obstacles and contacts stages and the views' planning margin) reads with those
-    cells empty and every other
-    cell as written; a file missing any other column is still refused."""
+    before the obstacles and contacts stages and the views' planning margin and exempt ends)
+    reads with those cells empty and every other cell as written; a file missing any other
+    column is still refused."""
     assert {
         "obstacles_ms",
         "contacts_ms",
         "obstacles_ms_total",
         "contacts_ms_total",
         "planning_margin_m",
+        "planning_ends_exempt_m",
     } == ADDED_COLUMNS
     for columns in (TRIAL_COLUMNS, VIEW_COLUMNS):
         assert ADDED_COLUMNS & set(columns)

@@ -184,7 +184,7 @@ class MotionSafetyConfig:
         the cells of :attr:`canopy_margin_m` count), with the preferred budget. The arm then
         keeps the preferred margin along the path and comes nearer the tree only around the
         views it leaves and reaches (the true contacts left were mid-path: ``nbv-gain``'s on
-        ``suite:orchard`` at 10-88 % of their paths, 0.17-0.30 m from the nearest occupied
+        ``suite:orchard`` at 10-89 % of their paths, 0.17-0.30 m from the nearest occupied
         voxel, all on fallback moves). Default None: no such attempt.
     """
 
