@@ -114,7 +114,7 @@ def test_exempt_ends_keep_the_inner_canopy_and_the_outer_one_away_from_the_ends(
     np.testing.assert_allclose(
         unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, 10.0), inner
     )
-    with pytest.raises(ValueError, match="margin_m"):
+    with pytest.raises(ValueError, match="exempt_radius_m must be a finite distance"):
         unknown_canopy_centers_with_exempt_ends(vmap, 0.03, 0.08, ends, -0.1)
 
 

@@ -38,9 +38,9 @@ __all__ = [
 MAX_CANOPY_CELLS = 1 << 26
 
 
-def _check_margin(margin_m: float) -> float:
+def _check_margin(margin_m: float, name: str = "margin_m") -> float:
     if isinstance(margin_m, bool) or not (np.isfinite(margin_m) and margin_m >= 0.0):
-        raise ValueError(f"margin_m must be a finite distance >= 0 (m), got {margin_m!r}")
+        raise ValueError(f"{name} must be a finite distance >= 0 (m), got {margin_m!r}")
     return float(margin_m)
 
 
@@ -121,9 +121,10 @@ def unknown_canopy_centers_with_exempt_ends(
     Raises
     ------
     ValueError
-        If a margin or the radius is negative or not finite, as :func:`unknown_canopy_centers`.
+        If a margin or the radius is negative or not finite (naming it), or a canopy is too
+        large, as :func:`unknown_canopy_centers`.
     """
-    radius = _check_margin(exempt_radius_m)
+    radius = _check_margin(exempt_radius_m, "exempt_radius_m")
     inner = unknown_canopy_centers(voxel_map, margin_m)
     outer = unknown_canopy_centers(voxel_map, outer_margin_m)
     points = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
