@@ -50,9 +50,10 @@
 //!
 //! # 4. Candidates of `gain`
 //! Three families; by default only the first (`roi_views_per_apple = 0`, `frontier_views = 0`):
-//! on both orchard suites the bin views alone gave the best coverage, recall and fewest contacts
-//! of any mix (README, *Measured here*), and the best few views of the exhaustive control there
-//! are bin views too. [`CandidateSettings::every_family`] turns the other two on (32 and 24).
+//! on both orchard suites the bin views alone gave more coverage and fewer contacts than with
+//! the other two families added (README, *Measured here*), and the best few views of the
+//! exhaustive control there are bin views too. [`CandidateSettings::every_family`] turns the
+//! other two on (32 and 24).
 //! In this order:
 //! 1. **Bin views**: the view of every unvisited front bin of every apple fitted in this call, by
 //!    apple id then bin ([`crate::views::view_for_bin`], kind `bin`).

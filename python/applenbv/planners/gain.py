@@ -2,8 +2,9 @@
 
 Candidates: by default the bin views of every fitted apple; views sampled on spheres around
 clusters of apples (``roi_views_per_apple``) and frontier views of the workspace box
-(``frontier_views``) on request (on both orchard suites the bin views alone measured best:
-README, *Measured here*). Each is scored by casting rays through the
+(``frontier_views``) on request (on both orchard suites the bin views alone gave more
+coverage and fewer contacts than with the other two families: README, *Measured here*). Each
+is scored by casting rays through the
 labelled map, where occupied voxels of any class block a ray and unknown voxels attenuate it
 (see :class:`applenbv.NbvPlanner` for the model). The best one is taken; the planner stops when
 no candidate reaches :attr:`GainConfig.min_gain`.
