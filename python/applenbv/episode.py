@@ -429,13 +429,14 @@ class _Runner:
         attempts = safety.planning_attempts if perceived else (PlanningAttempt(None),)
         for stage in ("obstacles_ms", "ik_ms", "motion_ms", "contacts_ms"):
             times[stage] = 0.0
-        start, _ = self.world.camera_pose()
-        ends = np.array([start, request.position], dtype=np.float64)
+        ends = None
         for attempt in attempts:
             margin = attempt.margin_m
             obstacles_start = time.perf_counter()
             obstacles = None
             if perceived and attempt.ends_exempt_m is not None and margin is not None:
+                if ends is None:  # the path's ends: where the camera is and where it goes
+                    ends = np.array([self.world.camera_pose()[0], request.position], np.float64)
                 obstacles = self.estimator.perceived_obstacles(
                     unknown_margin_m=safety.canopy_margin_m,
                     voxel_padding_m=safety.voxel_padding_m,

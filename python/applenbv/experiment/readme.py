@@ -390,12 +390,16 @@ def paired_table(trials: Rows, views: int) -> str:
         )
     planners = planner_order(r["planner"] for r in rows)
     means = {p: _mean([r for r in rows if r["planner"] == p], PAIRED_METRIC) for p in planners}
+    tests = {
+        (t.reference, t.baseline): t
+        for p in planners
+        for t in paired_tests(rows, [PAIRED_METRIC], reference=p)
+    }
     out = []
     for i, a in enumerate(planners):
         for b in planners[i + 1 :]:
             first, second = (b, a) if means[b] > means[a] else (a, b)
-            tests = paired_tests(rows, [PAIRED_METRIC], reference=first)
-            (test,) = [t for t in tests if t.baseline == second]
+            test = tests[(first, second)]
             out.append(
                 [
                     f"`{first}` vs `{second}`",
